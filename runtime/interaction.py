@@ -1,0 +1,79 @@
+"""Rule-based interaction policies of the paper (Eq. 1 and Eq. 2) and the `--interaction` parser.
+
+The rules see pedestrians relative to the robot: `rel_pos` = pedestrian − robot position and
+`vel` = pedestrian velocity, both in one common frame (rotation does not change the rules).
+The learned SLI policy is the `beep` output of the ONNX model; these rules are its baselines.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def fd_beep(rel_pos: np.ndarray, distance: float) -> bool:
+    """FD(d), Eq. 1: beep when the nearest pedestrian is closer than `distance`
+    (centre to centre)."""
+    if len(rel_pos) == 0:
+        return False
+    return bool(np.min(np.hypot(rel_pos[:, 0], rel_pos[:, 1])) < distance)
+
+
+def fdv_beep(rel_pos: np.ndarray, vel: np.ndarray, distance: float, speed: float) -> bool:
+    """FDV(d, v), Eq. 2 read as DESIGN.md does: beep when some pedestrian is closer than `distance`,
+    faster than `speed`, and moving towards the robot, i.e. (robot − ped) · v_ped > 0."""
+    if len(rel_pos) == 0:
+        return False
+    near = np.hypot(rel_pos[:, 0], rel_pos[:, 1]) < distance
+    fast = np.hypot(vel[:, 0], vel[:, 1]) > speed
+    towards = np.einsum("ij,ij->i", -rel_pos, vel) > 0.0
+    return bool(np.any(near & fast & towards))
+
+
+@dataclass(frozen=True)
+class Interaction:
+    """A parsed `--interaction` value: kind is "none", "sli", "fd" or "fdv"."""
+
+    kind: str
+    distance: float = 0.0
+    speed: float = 0.0
+
+    def rule_beep(self, rel_pos: np.ndarray, vel: np.ndarray) -> bool:
+        """The rule's decision for "fd"/"fdv"; False for "none". "sli" is decided by the model."""
+        if self.kind == "fd":
+            return fd_beep(rel_pos, self.distance)
+        if self.kind == "fdv":
+            return fdv_beep(rel_pos, vel, self.distance, self.speed)
+        if self.kind == "none":
+            return False
+        raise ValueError("the sli interaction is decided by the model, not by a rule")
+
+    def label(self) -> str:
+        """The paper's name for this method (Table II)."""
+        if self.kind == "fd":
+            return f"FD({self.distance:g})"
+        if self.kind == "fdv":
+            return f"FDV({self.distance:g}, {self.speed:g})"
+        return {"none": "Base", "sli": "SLI"}[self.kind]
+
+
+def parse_interaction(text: str) -> Interaction:
+    """Parse `none`, `sli`, `fd:D` or `fdv:D,V`; raise ValueError with a one-line reason."""
+    name, _, args = text.strip().partition(":")
+    name = name.lower()
+    if name in ("none", "sli"):
+        if args:
+            raise ValueError(f"interaction {name!r} takes no parameters: {text!r}")
+        return Interaction(name)
+    try:
+        values = [float(a) for a in args.split(",")] if args else []
+    except ValueError:
+        raise ValueError(f"interaction parameters must be numbers: {text!r}") from None
+    if not all(np.isfinite(values)) or any(x < 0 for x in values):
+        raise ValueError(f"interaction parameters must be finite and non-negative: {text!r}")
+    if name == "fd" and len(values) == 1:
+        return Interaction("fd", distance=values[0])
+    if name == "fdv" and len(values) == 2:
+        return Interaction("fdv", distance=values[0], speed=values[1])
+    raise ValueError(f"unknown interaction {text!r}: expected none, sli, fd:D or fdv:D,V")
