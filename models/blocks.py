@@ -1,0 +1,26 @@
+"""Building blocks shared by both networks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import nn
+
+
+def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
+    """Conv3x3 (same padding) -> ReLU -> MaxPool2, once per entry of `channels`."""
+    layers: list[nn.Module] = []
+    for out in channels:
+        layers += [nn.Conv2d(in_channels, out, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+        in_channels = out
+    return nn.Sequential(*layers)
+
+
+def conv_stack_output_size(map_size: int, channels: Sequence[int]) -> int:
+    """Flattened size after `conv_stack` on a map_size x map_size input."""
+    side = map_size
+    for _ in channels:
+        if side < 2:
+            raise ValueError(f"map of {map_size} cells is too small for {len(channels)} poolings")
+        side //= 2
+    return channels[-1] * side * side
