@@ -1,1 +1,1 @@
-"""train"""
+"""Training: data generation, labelling, SL and RL training, the `sli-train` and `sli-eval` CLIs."""

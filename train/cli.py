@@ -1,0 +1,69 @@
+"""`sli-train`: training entry points, one subcommand per stage.
+
+Only `init` exists so far: it writes an untrained, seeded checkpoint so that export, the runtime
+and the tests can be exercised before any training has run. Later stages (label, sl, bc, ppo,
+all) register further subparsers in `build_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from sli.models import ARCHS, build_networks, make_provenance, save_checkpoint
+
+
+class UsageError(Exception):
+    """Bad input from the user: one line on stderr, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sli-train", description="Train the planning and interaction networks."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_init(sub)
+    return parser
+
+
+def _add_init(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "init",
+        help="write an untrained, seeded checkpoint",
+        description="Write an untrained checkpoint: the same --arch and --seed always give the "
+        "same weights. Use it to test export and the runtime before training.",
+    )
+    p.add_argument("--arch", choices=sorted(ARCHS), default="compact", help="network widths")
+    p.add_argument("--seed", type=int, default=0, help="initialisation seed (default 0)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="checkpoint file to write")
+    p.set_defaults(func=_run_init)
+
+
+def _run_init(args: argparse.Namespace, command: str) -> None:
+    out: Path = args.output
+    if not out.parent.is_dir():
+        raise UsageError(f"{out}: directory {out.parent} does not exist")
+    planner, interaction = build_networks(args.arch, args.seed)
+    save_checkpoint(out, planner, interaction, make_provenance(command, args.seed))
+    print(f"wrote {out} ({args.arch}, seed {args.seed}, untrained)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args, shlex.join(["sli-train", *argv]))
+    except UsageError as e:
+        print(f"sli-train: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"sli-train: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
