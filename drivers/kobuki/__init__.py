@@ -1,0 +1,1 @@
+"""Kobuki base: protocol codec, streaming parser, odometry, serial driver and device emulator."""
