@@ -1,0 +1,408 @@
+"""Zenoh telemetry of the runtime: what the loop publishes and the guarded inputs it accepts.
+
+Key space under `sli/<robot_id>/` (DESIGN.md): publishers `state`, `scan`, `maps`, `stats`,
+`events`; liveliness token `alive`; queryable `status`; subscribers `estop` (always),
+`goal` (honoured only with `accept_goals`) and `pedestrians`. Payload schemas: docs/telemetry.md.
+
+The loop thread only ever calls `publish_*`, `event` and the mailbox getters. None of them
+waits: publishers use congestion control DROP, rate limiting happens before any encoding,
+nothing is encoded for a topic nobody subscribes to, and inputs arrive on zenoh's threads
+into a mailbox that the loop reads in a few hundred nanoseconds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from sli.drivers.base import Odometry, Scan, Tracks
+from sli.runtime.telemetry_payloads import (
+    EVENT_SCHEMA,
+    HEADER_KEYS,
+    MAPS_SCHEMA,
+    SCAN_SCHEMA,
+    STATE_SCHEMA,
+    STATS_SCHEMA,
+    STATUS_SCHEMA,
+    Goal,
+    PayloadError,
+    ScanEncoder,
+    dumps_compact,
+    encode_maps,
+    encode_state,
+    parse_estop,
+    parse_goal,
+    parse_pedestrians,
+    plain_json,
+)
+
+DEFAULT_STATE_HZ = 30.0
+DEFAULT_SCAN_HZ = 5.0
+DEFAULT_MAPS_HZ = 2.0
+DEFAULT_STATS_HZ = 1.0
+REJECTION_EVENTS_HZ = 2.0  # per input: a flood of bad inputs must not become a flood of events
+
+_ROBOT_ID = re.compile(r"[A-Za-z0-9_.-]+")
+_PUBLISHED = ("state", "scan", "maps", "stats", "events")
+_INPUTS = ("estop", "goal", "pedestrians")
+
+
+def check_robot_id(robot_id: str) -> str:
+    """A robot id is one key-expression chunk: letters, digits, `_`, `.`, `-`.
+    Usable as an argparse `type`."""
+    if not _ROBOT_ID.fullmatch(robot_id):
+        raise ValueError(f"robot id {robot_id!r}: use letters, digits, '_', '.' or '-'")
+    return robot_id
+
+
+def topic_key(robot_id: str, topic: str) -> str:
+    return f"sli/{robot_id}/{topic}"
+
+
+class RateLimiter:
+    """At most `hz` admissions per second on average, phase-locked to the first admission.
+
+    A tick that arrives up to a quarter period early still counts as on time, so a 60 Hz loop
+    with jitter publishes a 30 Hz topic on exactly every second tick instead of slipping to
+    every third; after a stall it resumes at the rate instead of bursting to catch up.
+    `hz <= 0` never admits; `hz = inf` always admits."""
+
+    def __init__(self, hz: float) -> None:
+        self.period_ns = 0 if hz == float("inf") else (-1 if hz <= 0 else round(1e9 / hz))
+        self._slack_ns = self.period_ns // 4
+        self._next_ns: int | None = None
+
+    def due(self, now_ns: int) -> bool:
+        if self.period_ns <= 0:
+            return self.period_ns == 0
+        if self._next_ns is not None and now_ns < self._next_ns - self._slack_ns:
+            return False
+        if self._next_ns is None:
+            self._next_ns = now_ns
+        self._next_ns = max(
+            self._next_ns + self.period_ns, now_ns + self.period_ns - self._slack_ns
+        )
+        return True
+
+
+class _Topic:
+    """A DROP publisher that knows whether anyone is listening."""
+
+    def __init__(self, session: zenoh.Session, key: str, hz: float) -> None:
+        self.key = key
+        self.limiter = RateLimiter(hz)
+        self.publisher = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.DROP
+        )
+        self.seq = itertools.count()
+        self.matched = self.publisher.matching_status.matching
+        self._listener = self.publisher.declare_matching_listener(self._on_matching)
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.matched = status.matching
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self.publisher.undeclare()
+
+
+class Telemetry:
+    """Publishers, liveliness token, status queryable and input mailbox of one robot.
+
+    `session` stays the caller's unless `own_session`; `status` returns the runtime's part of
+    the `status` reply (model metadata, safety state, ...) and is called on a zenoh thread;
+    `clock` stamps arriving pedestrian tracks and must be the loop's clock."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot_id: str,
+        *,
+        state_hz: float = DEFAULT_STATE_HZ,
+        scan_hz: float = DEFAULT_SCAN_HZ,
+        maps_hz: float = DEFAULT_MAPS_HZ,
+        stats_hz: float = DEFAULT_STATS_HZ,
+        accept_goals: bool = False,
+        status: Callable[[], Mapping[str, Any]] | None = None,
+        clock: Callable[[], int] = time.monotonic_ns,
+        own_session: bool = False,
+    ) -> None:
+        self.robot_id = check_robot_id(robot_id)
+        self.accept_goals = accept_goals
+        self._session = session
+        self._own_session = own_session
+        self._status = status
+        self._clock = clock
+        self._started_ns = time.monotonic_ns()
+        self._version = _package_version()
+        self._rates = {"state": state_hz, "scan": scan_hz, "maps": maps_hz, "stats": stats_hz}
+        self._closed = False
+        self.publish_errors = 0
+        self._last_stats: dict[str, Any] | None = None
+        self._scan_encoder = ScanEncoder()
+
+        # Mailbox. Goals: latest wins (a deque's append/popleft are atomic). Tracks: one
+        # reference swap. E-stop: a lock held for a few assignments, see estop().
+        self._goals: deque[Goal] = deque(maxlen=1)
+        self._tracks: Tracks | None = None
+        self._estop_lock = threading.Lock()
+        self._estop_active = False
+        self._estop_reason = ""
+        self._estop_unseen = False  # a stop that the loop has not read yet
+        self._estop_clear: str | None = None  # a clear request waiting for that read
+        self._rejections = {name: RateLimiter(REJECTION_EVENTS_HZ) for name in _INPUTS}
+        self._suppressed = dict.fromkeys(_INPUTS, 0)
+        self._rejection_lock = threading.Lock()
+
+        self._entities: list[Any] = []
+        try:
+            self._topics = {
+                name: _Topic(
+                    session, topic_key(robot_id, name), self._rates.get(name, float("inf"))
+                )
+                for name in _PUBLISHED
+            }
+            self._entities += [
+                session.declare_subscriber(topic_key(robot_id, name), getattr(self, f"_on_{name}"))
+                for name in _INPUTS
+            ]
+            self._entities.append(
+                session.declare_queryable(topic_key(robot_id, "status"), self._on_status_query)
+            )
+            self._token = session.liveliness().declare_token(topic_key(robot_id, "alive"))
+        except BaseException:
+            self.close()
+            raise
+
+    # ---- publishing (loop thread) ---------------------------------------------------------
+
+    def listening(self, topic: str) -> bool:
+        """Whether some subscriber matches `topic` ("state", "scan", ...)."""
+        return self._topics[topic].matched
+
+    def publish_state(
+        self,
+        now_ns: int,
+        *,
+        odom: Odometry | None,
+        command: tuple[float, float],
+        beep: bool,
+        beep_prob: float | None,
+        goal: Goal | None,
+        safety: str,
+        reasons: Sequence[str] = (),
+    ) -> bool:
+        """Call every tick; publishes at most `state_hz`. True when a message went out."""
+        topic = self._topics["state"]
+        if not (topic.matched and topic.limiter.due(now_ns)) or self._closed:
+            return False
+        header = self._header(topic, now_ns, STATE_SCHEMA)
+        payload = encode_state(header, odom, command, beep, beep_prob, goal, safety, reasons)
+        return self._put(topic, payload)
+
+    def publish_scan(self, now_ns: int, scan: Scan | None) -> bool:
+        """Call every tick; publishes at most `scan_hz`. The message carries the scan's stamp."""
+        topic = self._topics["scan"]
+        if scan is None or not (topic.matched and topic.limiter.due(now_ns)) or self._closed:
+            return False
+        return self._put(
+            topic, self._scan_encoder.encode(self._header(topic, now_ns, SCAN_SCHEMA), scan)
+        )
+
+    def publish_maps(
+        self, now_ns: int, sensor_map: np.ndarray, ped_map: np.ndarray, resolution: float
+    ) -> bool:
+        """Call every tick with the observation maps (spec v1 shapes); at most `maps_hz`."""
+        topic = self._topics["maps"]
+        if not (topic.matched and topic.limiter.due(now_ns)) or self._closed:
+            return False
+        header = self._header(topic, now_ns, MAPS_SCHEMA)
+        return self._put(topic, encode_maps(header, sensor_map, ped_map, resolution))
+
+    def publish_stats(
+        self, now_ns: int, stats: Mapping[str, Any] | Callable[[], Mapping[str, Any]]
+    ) -> bool:
+        """Call every tick with loop figures (or a callable making them, called only when due);
+        at most `stats_hz`. The latest figures also go into the `status` reply."""
+        topic = self._topics["stats"]
+        if not topic.limiter.due(now_ns) or self._closed:
+            return False
+        figures = plain_json(stats() if callable(stats) else stats)
+        self._last_stats = figures
+        if not topic.matched:
+            return False
+        message = self._header(topic, now_ns, STATS_SCHEMA)
+        message.update((key, value) for key, value in figures.items() if key not in HEADER_KEYS)
+        return self._put(topic, dumps_compact(message))
+
+    def event(self, kind: str, now_ns: int | None = None, **details: Any) -> bool:
+        """Publish one event right away (from any thread). Kinds and their fields are listed
+        in docs/telemetry.md; `details` must not reuse the header names."""
+        clash = HEADER_KEYS.intersection(details) | ({"kind"} & details.keys())
+        if clash:
+            raise TypeError(f"event field {sorted(clash)[0]!r} is reserved")
+        topic = self._topics["events"]
+        if not topic.matched or self._closed:
+            return False
+        stamp = time.monotonic_ns() if now_ns is None else now_ns
+        message = self._header(topic, stamp, EVENT_SCHEMA)
+        message["kind"] = kind
+        message.update(details)
+        return self._put(topic, dumps_compact(message))
+
+    def _header(self, topic: _Topic, now_ns: int, schema: str) -> dict[str, Any]:
+        return {
+            "schema": schema,
+            "robot": self.robot_id,
+            "seq": next(topic.seq),
+            "stamp_ns": now_ns,
+            "time": round(time.time(), 6),
+        }
+
+    def _put(self, topic: _Topic, payload: bytes) -> bool:
+        try:
+            topic.publisher.put(payload)
+        except zenoh.ZError:
+            self.publish_errors += 1  # a closing session; the loop must keep steering anyway
+            return False
+        return True
+
+    # ---- mailbox (loop thread) ------------------------------------------------------------
+
+    def take_goal(self) -> Goal | None:
+        """The newest goal received since the last call, (x, y, yaw or None) in the odometry
+        frame, or None. Only with `accept_goals`; checked for form, not for reachability."""
+        try:
+            return self._goals.popleft()
+        except IndexError:
+            return None
+
+    def estop(self) -> tuple[bool, str]:
+        """(active, reason) of the remote e-stop. A stop latches; a clear request releases it
+        only after this method has reported the stop at least once, so that a stop followed
+        quickly by a clear still stops the robot for a tick."""
+        with self._estop_lock:
+            if self._estop_clear is not None and not self._estop_unseen:
+                self._estop_active, self._estop_reason = False, self._estop_clear
+                self._estop_clear = None
+            self._estop_unseen = False
+            return self._estop_active, self._estop_reason
+
+    def latest_tracks(self) -> Tracks | None:
+        """The newest valid pedestrian tracks from `sli/<id>/pedestrians`, stamped on `clock`
+        at arrival (minus the sender's `age_s`), or None before the first."""
+        return self._tracks
+
+    # ---- inputs (zenoh threads) -----------------------------------------------------------
+
+    def _on_estop(self, sample: zenoh.Sample) -> None:
+        # Fail safe: anything on the e-stop key that is not a well-formed clear is a stop.
+        try:
+            stop, reason = parse_estop(_payload(sample))
+        except PayloadError as err:
+            stop, reason = True, f"malformed e-stop ({err})"
+        with self._estop_lock:
+            if stop:
+                self._estop_active, self._estop_reason = True, reason or "remote e-stop"
+                self._estop_unseen = True
+                self._estop_clear = None
+            elif self._estop_active:
+                self._estop_clear = reason
+        self.event("estop", stop=stop, reason=reason, source="zenoh")
+
+    def _on_goal(self, sample: zenoh.Sample) -> None:
+        if not self.accept_goals:
+            self._reject("goal", "goals over zenoh are off (sli-runtime --accept-goals)")
+            return
+        try:
+            goal = parse_goal(_payload(sample))
+        except PayloadError as err:
+            self._reject("goal", str(err))
+            return
+        self._goals.append(goal)
+
+    def _on_pedestrians(self, sample: zenoh.Sample) -> None:
+        arrival_ns = self._clock()
+        try:
+            self._tracks = parse_pedestrians(_payload(sample), arrival_ns)
+        except PayloadError as err:
+            self._reject("pedestrians", str(err))
+
+    def _reject(self, name: str, reason: str) -> None:
+        with self._rejection_lock:
+            if not self._rejections[name].due(time.monotonic_ns()):
+                self._suppressed[name] += 1
+                return
+            suppressed, self._suppressed[name] = self._suppressed[name], 0
+        kind = "goal_rejected" if name == "goal" else "input_rejected"
+        self.event(kind, input=name, reason=reason, source="zenoh", suppressed=suppressed)
+
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        try:
+            runtime = None if self._status is None else plain_json(self._status())
+        except Exception as err:  # the provider is the loop's; report, don't kill the thread
+            query.reply_err(f"status provider failed: {type(err).__name__}: {err}")
+            return
+        active, reason = self._estop_active, self._estop_reason
+        reply = {
+            "schema": STATUS_SCHEMA,
+            "robot": self.robot_id,
+            "version": self._version,
+            "uptime_s": round((time.monotonic_ns() - self._started_ns) / 1e9, 3),
+            "time": round(time.time(), 6),
+            "telemetry": {
+                "rates_hz": self._rates,
+                "accept_goals": self.accept_goals,
+                "publish_errors": self.publish_errors,
+            },
+            "estop": {"active": active, "reason": reason},
+            "last_stats": self._last_stats,
+            "runtime": runtime,
+        }
+        query.reply(topic_key(self.robot_id, "status"), dumps_compact(reply))
+
+    # ---- shutdown -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Drop the liveliness token first (subscribers see the robot go at once), then every
+        other entity; close the session if it is ours. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        token = getattr(self, "_token", None)
+        if token is not None:
+            token.undeclare()
+        for entity in self._entities:
+            entity.undeclare()
+        for topic in getattr(self, "_topics", {}).values():
+            topic.undeclare()
+        if self._own_session:
+            self._session.close()
+
+    def __enter__(self) -> Telemetry:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+def _payload(sample: zenoh.Sample) -> bytes:
+    if sample.kind != zenoh.SampleKind.PUT:
+        raise PayloadError("a delete carries no value")
+    return sample.payload.to_bytes()
+
+
+def _package_version() -> str:
+    try:
+        return metadata.version("sli-runtime")
+    except metadata.PackageNotFoundError:
+        return "unknown"

@@ -1,0 +1,304 @@
+"""Telemetry payloads on the wire: encoders for what the robot publishes, validating parsers for
+what it accepts, and decoders for subscribers. The schemas are documented in docs/telemetry.md;
+every payload is UTF-8 JSON with a `schema` tag `sli.<topic>/<version>`.
+
+Encoders run on the loop thread, so the per-tick one (`encode_state`) is plain dict building and
+`json.dumps`; arrays (scan, maps) travel as base64 of little-endian binary, which numpy writes
+and reads without per-element Python work.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from sli.drivers.base import Odometry, Scan, Tracks
+
+SCHEMA_VERSION = 1
+STATE_SCHEMA = f"sli.state/{SCHEMA_VERSION}"
+SCAN_SCHEMA = f"sli.scan/{SCHEMA_VERSION}"
+MAPS_SCHEMA = f"sli.maps/{SCHEMA_VERSION}"
+STATS_SCHEMA = f"sli.stats/{SCHEMA_VERSION}"
+EVENT_SCHEMA = f"sli.event/{SCHEMA_VERSION}"
+STATUS_SCHEMA = f"sli.status/{SCHEMA_VERSION}"
+
+HEADER_KEYS = frozenset({"schema", "robot", "seq", "stamp_ns", "time"})
+
+# Input limits: generous for real senders, small enough that a flood cannot cost the host much.
+MAX_COMMAND_BYTES = 4096  # goal, estop
+MAX_TRACKS_BYTES = 1 << 20
+MAX_TRACKS = 256
+MAX_COORDINATE = 1.0e4  # m from the odometry origin
+MAX_PEDESTRIAN_SPEED = 10.0  # m/s
+MAX_TRACK_AGE = 10.0  # s
+MAX_REASON_CHARS = 200
+
+SCAN_RANGE_ENCODING = "u16le_mm_b64"  # uint16 millimetres, 0 = no return
+MAPS_CHANNELS = ("sensor", "ped_occupancy", "ped_vx", "ped_vy")
+_MM_MAX = np.iinfo(np.uint16).max
+
+
+class PayloadError(ValueError):
+    """An input payload was refused; the message says why in one line."""
+
+
+Goal = tuple[float, float, float | None]
+
+
+# One encoder for every message: json.dumps with options builds a new encoder per call.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
+
+
+def _dumps(message: Mapping[str, Any]) -> bytes:
+    return _ENCODER.encode(message).encode()
+
+
+def _dumps_with_blob(message: Mapping[str, Any], key: str, blob: bytes) -> bytes:
+    """`message` plus `key: base64(blob)` as the last field. Base64 needs no JSON escaping, so
+    the (large) string is spliced in instead of being scanned character by character."""
+    head = _ENCODER.encode(message).encode()
+    return b'%s,"%s":"%s"}' % (head[:-1], key.encode(), base64.b64encode(blob))
+
+
+def _num(value: float, digits: int) -> float | None:
+    """JSON has no NaN: non-finite numbers travel as null."""
+    return round(value, digits) if math.isfinite(value) else None
+
+
+def encode_state(
+    header: dict[str, Any],
+    odom: Odometry | None,
+    command: tuple[float, float],
+    beep: bool,
+    beep_prob: float | None,
+    goal: Goal | None,
+    safety: str,
+    reasons: Sequence[str],
+) -> bytes:
+    if odom is None:
+        pose = velocity = distance = None
+    else:
+        pose = {"x": _num(odom.x, 4), "y": _num(odom.y, 4), "yaw": _num(odom.yaw, 4)}
+        velocity = {"v": _num(odom.v, 4), "omega": _num(odom.omega, 4)}
+        distance = None if goal is None else _num(math.hypot(goal[0] - odom.x, goal[1] - odom.y), 4)
+    header["odom_stamp_ns"] = None if odom is None else odom.stamp_ns
+    header["pose"] = pose
+    header["velocity"] = velocity
+    header["command"] = {"v": _num(command[0], 4), "omega": _num(command[1], 4)}
+    header["beep"] = bool(beep)
+    header["beep_prob"] = None if beep_prob is None else _num(beep_prob, 4)
+    header["goal"] = (
+        None
+        if goal is None
+        else {
+            "x": _num(goal[0], 4),
+            "y": _num(goal[1], 4),
+            "yaw": None if goal[2] is None else _num(goal[2], 4),
+        }
+    )
+    header["distance_to_goal"] = distance
+    header["safety"] = {"state": safety, "reasons": list(reasons)}
+    return _dumps(header)
+
+
+class ScanEncoder:
+    """Scan → `sli.scan/1`. A driver hands the same angles array with every scan, so the
+    beam geometry is worked out once per array and reused."""
+
+    def __init__(self) -> None:
+        self._angles: np.ndarray | None = None
+        self._geometry: dict[str, Any] = {}
+
+    def encode(self, header: dict[str, Any], scan: Scan) -> bytes:
+        if scan.angles is not self._angles:
+            self._geometry = scan_geometry(scan.angles)
+            self._angles = scan.angles
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        valid = np.isfinite(ranges) & (ranges > 0.0)
+        mm = np.where(valid, np.clip(np.rint(ranges * 1000.0), 1, _MM_MAX), 0).astype("<u2")
+        header["stamp_ns"] = scan.stamp_ns
+        header["range_min"] = _num(float(scan.range_min), 4)
+        header["range_max"] = _num(float(scan.range_max), 4)
+        header.update(self._geometry)
+        header["encoding"] = SCAN_RANGE_ENCODING
+        return _dumps_with_blob(header, "ranges", mm.tobytes())
+
+
+def scan_geometry(angles: np.ndarray) -> dict[str, Any]:
+    """Evenly spaced beams as (angle_min, angle_increment); anything else as float32 angles."""
+    angles = np.asarray(angles, dtype=np.float64)
+    count = int(angles.size)
+    if count >= 2:
+        increment = (angles[-1] - angles[0]) / (count - 1)
+        expected = angles[0] + increment * np.arange(count)
+        if np.all(np.abs(angles - expected) <= 1e-5):
+            return {"count": count, "angle_min": float(angles[0]), "angle_increment": increment}
+    return {
+        "count": count,
+        "angles": base64.b64encode(angles.astype("<f4").tobytes()).decode("ascii"),
+    }
+
+
+def decode_scan(message: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(ranges in m with NaN for no return, angles in rad) from a decoded `sli.scan/1` message."""
+    mm = np.frombuffer(base64.b64decode(message["ranges"]), dtype="<u2")
+    ranges = np.where(mm == 0, np.nan, mm / 1000.0)
+    if "angles" in message:
+        angles = np.frombuffer(base64.b64decode(message["angles"]), dtype="<f4").astype(float)
+    else:
+        angles = message["angle_min"] + message["angle_increment"] * np.arange(message["count"])
+    return ranges, angles
+
+
+def encode_maps(
+    header: dict[str, Any], sensor_map: np.ndarray, ped_map: np.ndarray, resolution: float
+) -> bytes:
+    sensor = np.asarray(sensor_map).reshape(1, *np.shape(sensor_map)[-2:])
+    peds = np.asarray(ped_map).reshape(-1, *np.shape(ped_map)[-2:])
+    stack = np.concatenate((sensor, peds)).astype("<f2")
+    header["channels"] = list(MAPS_CHANNELS[: stack.shape[0]])
+    header["resolution"] = resolution
+    header["dtype"] = "<f2"
+    header["shape"] = list(stack.shape)
+    return _dumps_with_blob(header, "data", stack.tobytes())
+
+
+def decode_maps(message: Mapping[str, Any]) -> np.ndarray:
+    """float32 [channels, rows, cols] from a decoded `sli.maps/1` message."""
+    raw = np.frombuffer(base64.b64decode(message["data"]), dtype=message["dtype"])
+    return raw.reshape(message["shape"]).astype(np.float32)
+
+
+def plain_json(value: Any) -> Any:
+    """A JSON-safe copy of what the loop hands over: numpy scalars and arrays become Python
+    values, non-finite floats null. For the low-rate payloads (stats, status, events)."""
+    if isinstance(value, Mapping):
+        return {str(key): plain_json(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [plain_json(item) for item in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
+
+
+def dumps_compact(message: Mapping[str, Any]) -> bytes:
+    return _dumps(plain_json(message))
+
+
+# ---- inputs -------------------------------------------------------------------------------
+
+
+def _reject_constant(name: str) -> float:
+    raise PayloadError(f"{name} is not a number JSON allows")
+
+
+def _load_object(payload: bytes, limit: int) -> dict[str, Any]:
+    if len(payload) > limit:
+        raise PayloadError(f"payload of {len(payload)} bytes exceeds {limit}")
+    try:
+        value = json.loads(payload, parse_constant=_reject_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise PayloadError(f"not JSON: {err}") from None
+    if not isinstance(value, dict):
+        raise PayloadError("expected a JSON object")
+    return value
+
+
+def _check_keys(obj: Mapping[str, Any], required: set[str], optional: set[str], what: str) -> None:
+    missing = required - obj.keys()
+    if missing:
+        raise PayloadError(f"{what}: missing {', '.join(sorted(missing))}")
+    unknown = obj.keys() - required - optional
+    if unknown:
+        raise PayloadError(f"{what}: unknown field {', '.join(sorted(unknown))}")
+
+
+def _finite(obj: Mapping[str, Any], key: str, limit: float, what: str) -> float:
+    value = obj[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PayloadError(f"{what}: {key} must be a number")
+    value = float(value)
+    if not math.isfinite(value) or abs(value) > limit:
+        raise PayloadError(f"{what}: {key} = {value!r} is not finite or beyond ±{limit:g}")
+    return value
+
+
+def _check_frame(obj: Mapping[str, Any], what: str) -> None:
+    if obj.get("frame", "odom") != "odom":
+        raise PayloadError(f'{what}: frame must be "odom", got {obj["frame"]!r}')
+
+
+def parse_goal(payload: bytes) -> Goal:
+    """`{"x": m, "y": m, "yaw": rad | null, "frame": "odom"}` (yaw and frame optional)."""
+    obj = _load_object(payload, MAX_COMMAND_BYTES)
+    _check_keys(obj, {"x", "y"}, {"yaw", "frame"}, "goal")
+    _check_frame(obj, "goal")
+    x = _finite(obj, "x", MAX_COORDINATE, "goal")
+    y = _finite(obj, "y", MAX_COORDINATE, "goal")
+    yaw = None if obj.get("yaw") is None else _finite(obj, "yaw", 100.0, "goal")
+    return x, y, yaw
+
+
+def parse_estop(payload: bytes) -> tuple[bool, str]:
+    """`{"stop": true|false, "reason": "..."}` → (stop, reason); reason optional."""
+    obj = _load_object(payload, MAX_COMMAND_BYTES)
+    _check_keys(obj, {"stop"}, {"reason"}, "estop")
+    if not isinstance(obj["stop"], bool):
+        raise PayloadError("estop: stop must be true or false")
+    reason = obj.get("reason", "")
+    if not isinstance(reason, str):
+        raise PayloadError("estop: reason must be a string")
+    return obj["stop"], reason[:MAX_REASON_CHARS]
+
+
+def parse_pedestrians(payload: bytes, arrival_ns: int) -> Tracks:
+    """`{"tracks": [{"id", "x", "y", "vx", "vy"}, ...], "age_s": s, "frame": "odom"}` → Tracks
+    stamped `arrival_ns - age_s` on the receiving host's clock (age_s and frame optional)."""
+    obj = _load_object(payload, MAX_TRACKS_BYTES)
+    _check_keys(obj, {"tracks"}, {"age_s", "frame"}, "pedestrians")
+    _check_frame(obj, "pedestrians")
+    age = 0.0 if "age_s" not in obj else _finite(obj, "age_s", MAX_TRACK_AGE, "pedestrians")
+    if age < 0.0:
+        raise PayloadError("pedestrians: age_s must not be negative")
+    tracks = obj["tracks"]
+    if not isinstance(tracks, list):
+        raise PayloadError("pedestrians: tracks must be a list")
+    if len(tracks) > MAX_TRACKS:
+        raise PayloadError(f"pedestrians: {len(tracks)} tracks exceed {MAX_TRACKS}")
+    ids = np.zeros(len(tracks), np.int64)
+    positions = np.zeros((len(tracks), 2), np.float32)
+    velocities = np.zeros((len(tracks), 2), np.float32)
+    for i, track in enumerate(tracks):
+        what = f"pedestrians: track {i}"
+        if not isinstance(track, dict):
+            raise PayloadError(f"{what} must be an object")
+        _check_keys(track, {"id", "x", "y", "vx", "vy"}, set(), what)
+        track_id = track["id"]
+        if isinstance(track_id, bool) or not isinstance(track_id, int) or not 0 <= track_id < 2**63:
+            raise PayloadError(f"{what}: id must be an integer in [0, 2^63)")
+        ids[i] = track_id
+        positions[i] = (
+            _finite(track, "x", MAX_COORDINATE, what),
+            _finite(track, "y", MAX_COORDINATE, what),
+        )
+        vx = _finite(track, "vx", MAX_PEDESTRIAN_SPEED, what)
+        vy = _finite(track, "vy", MAX_PEDESTRIAN_SPEED, what)
+        if math.hypot(vx, vy) > MAX_PEDESTRIAN_SPEED:
+            raise PayloadError(f"{what}: speed above {MAX_PEDESTRIAN_SPEED:g} m/s")
+        velocities[i] = (vx, vy)
+    if len(set(ids.tolist())) != len(tracks):
+        raise PayloadError("pedestrians: track ids must be unique")
+    return Tracks(
+        ids=ids, positions=positions, velocities=velocities, stamp_ns=arrival_ns - round(age * 1e9)
+    )
