@@ -160,6 +160,8 @@ class Inertial(SubPayload):
             "angle": self.angle,
             "angle_rate": self.angle_rate,
             "unused": self.unused.hex(),
+            "angle_deg": self.angle / 100.0,
+            "angle_rate_deg_s": self.angle_rate / 100.0,
             "angle_rad": self.angle_rad,
             "angle_rate_rad_s": self.angle_rate_rad_s,
         }

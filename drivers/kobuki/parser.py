@@ -3,9 +3,10 @@
 A candidate frame is accepted when its LEN is plausible, its checksum matches and its
 sub-payload chain ends exactly at LEN. A rejected candidate costs only its two header bytes:
 the search resumes right after them, so a misread header cannot swallow good frames. One more
-rule keeps a truncated frame from eating the next one: if a frame that would be accepted contains
-the header of another valid frame that runs past its end, the outer one is a truncated frame
-whose checksum matched by chance (1 in 256) and the inner one wins.
+rule keeps a truncated frame from eating the next one: a candidate that would be accepted but
+holds the header of another valid frame inside it is taken for a cut-short frame whose checksum
+matched by chance (1 in 256), and the inner frame wins. (A real payload that happens to hold a
+whole valid frame is far rarer than that.)
 """
 
 from __future__ import annotations
@@ -159,17 +160,14 @@ class FrameParser(Generic[T]):
             c.truncated += 1
 
     def _superseding_frame(self, buf: bytearray, p: int, end: int, final: bool) -> int:
-        """Start of a valid frame whose header lies inside [p, end) and which ends past `end`;
-        0 if none, -1 if one such candidate needs more bytes to decide."""
+        """Start of a valid frame whose header lies inside the frame [p, end); 0 if none, -1 if
+        such a candidate needs more bytes to decide."""
         q = buf.find(HEADER, p + 2, end + 1)
         while q >= 0:
-            if q + 3 <= len(buf) and q + 4 + buf[q + 2] > end:
-                verdict = self._candidate(buf, q, final)
-                if verdict == _ACCEPT:
-                    return q
-                if verdict == _WAIT:
-                    return -1
-            elif q + 3 > len(buf) and not final:
+            verdict = self._candidate(buf, q, final)
+            if verdict == _ACCEPT:
+                return q
+            if verdict == _WAIT:
                 return -1
             q = buf.find(HEADER, q + 1, end + 1)
         return 0
