@@ -1,0 +1,81 @@
+"""Decode raw SCIP bytes (a capture of what a Hokuyo sent) into JSON-ready dicts.
+
+`sli-decode scip FILE` prints one of these per line. Ranges are metres with invalid steps as
+None: error codes below DMIN, and distances beyond DMAX. DMIN/DMAX and angles come from a PP
+reply earlier in the capture; without one, values below 20 mm (the smallest DMIN of the
+supported models: every documented error code is below it) are invalid and no angles are given.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sli.drivers.hokuyo.geometry import ScanGeometry
+from sli.drivers.hokuyo.parser import ERROR_KINDS, Reply, ReplyParser
+from sli.drivers.hokuyo.scip import ScipError, status_meaning
+
+DEFAULT_DMIN_MM = 20
+
+
+def decode_bytes(data: bytes) -> tuple[list[dict[str, Any]], dict[str, int]]:
+    """One dict per intact reply or scan, in order, and the error counts of the parser (a
+    reply cut off by the end of the data counts as truncated)."""
+    parser = ReplyParser()
+    geometry: ScanGeometry | None = None
+    records: list[dict[str, Any]] = []
+    for reply in parser.feed(data):
+        if reply.command == "PP" and reply.parameters:
+            try:
+                geometry = ScanGeometry.from_pp(reply.parameters)
+            except ScipError:
+                geometry = None
+        records.append(reply_record(reply, geometry))
+    errors = {kind: parser.errors[kind] for kind in ERROR_KINDS}
+    if parser.mid_reply:
+        errors["truncated"] += 1
+    errors["garbage_bytes"] = parser.garbage_bytes
+    return records, errors
+
+
+def reply_record(reply: Reply, geometry: ScanGeometry | None = None) -> dict[str, Any]:
+    """The JSON-ready fields of one reply (scan fields interpreted with `geometry` if known)."""
+    record: dict[str, Any] = {
+        "echo": reply.echo.decode("ascii", "replace"),
+        "command": reply.command,
+        "status": reply.status,
+        "status_meaning": status_meaning(reply.command, reply.status),
+    }
+    if reply.parameters is not None:
+        record["parameters"] = dict(reply.parameters)
+    if reply.timestamp is not None:
+        record["timestamp_ms"] = reply.timestamp
+    scan = reply.scan
+    if scan is None or reply.timestamp is None:
+        return record
+    values = reply.values()
+    dmin = geometry.dmin_mm if geometry else DEFAULT_DMIN_MM
+    dmax = geometry.dmax_mm if geometry else None
+    record.update(
+        start_step=scan.start,
+        end_step=scan.end,
+        cluster=scan.cluster,
+        steps=len(values),
+    )
+    if scan.code[0] == "M":
+        record.update(interval=scan.interval, remaining=scan.count)
+    if geometry is not None:
+        angles = geometry.angles(scan.start, len(values), scan.cluster)
+        record.update(
+            angle_min=float(angles[0]),
+            angle_max=float(angles[-1]),
+            angle_increment=2 * math.pi * max(scan.cluster, 1) / geometry.ares,
+            range_min=geometry.range_min_m,
+            range_max=geometry.range_max_m,
+        )
+    raw = values.tolist()
+    record["values"] = raw
+    record["ranges"] = [
+        None if v < dmin or (dmax is not None and v > dmax) else v / 1000.0 for v in raw
+    ]
+    return record

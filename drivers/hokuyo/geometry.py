@@ -1,0 +1,97 @@
+"""Scan geometry from a sensor's PP reply: step angles, valid distances, scan period.
+
+Nothing here is model-specific: every number comes from the PP parameters the sensor reports,
+so one driver serves the UTM-30LX (1081 steps, 40 Hz) and the URG-04LX (682 steps, 10 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from sli.drivers.hokuyo.scip import ScipError
+
+_INT = re.compile(r"-?\d+")
+_PP_KEYS = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
+
+
+def _leading_int(params: dict[str, str], key: str) -> int:
+    """PP values are decimal, sometimes followed by text (`SCAN:2400` or `600(rpm)`)."""
+    if key not in params:
+        raise ScipError(f"PP reply lacks {key}")
+    match = _INT.match(params[key].strip())
+    if not match:
+        raise ScipError(f"PP value {key}:{params[key]!r} is not a number")
+    return int(match.group())
+
+
+@dataclass(frozen=True)
+class ScanGeometry:
+    dmin_mm: int
+    dmax_mm: int
+    ares: int  # steps per full turn
+    amin: int  # first measurable step
+    amax: int  # last measurable step
+    afrt: int  # step pointing straight ahead
+    scan_rpm: int
+    model: str = ""
+
+    @classmethod
+    def from_pp(cls, params: dict[str, str]) -> ScanGeometry:
+        values = {key: _leading_int(params, key) for key in _PP_KEYS}
+        geometry = cls(
+            dmin_mm=values["DMIN"],
+            dmax_mm=values["DMAX"],
+            ares=values["ARES"],
+            amin=values["AMIN"],
+            amax=values["AMAX"],
+            afrt=values["AFRT"],
+            scan_rpm=values["SCAN"],
+            model=params.get("MODL", "").strip(),
+        )
+        if not (
+            0 < geometry.dmin_mm < geometry.dmax_mm
+            and geometry.ares > 0
+            and 0 <= geometry.amin <= geometry.afrt <= geometry.amax
+            and geometry.scan_rpm > 0
+        ):
+            raise ScipError(f"PP parameters are inconsistent: {values}")
+        return geometry
+
+    @property
+    def n_steps(self) -> int:
+        return self.amax - self.amin + 1
+
+    @property
+    def scan_period_s(self) -> float:
+        return 60.0 / self.scan_rpm
+
+    @property
+    def range_min_m(self) -> float:
+        return self.dmin_mm / 1000.0
+
+    @property
+    def range_max_m(self) -> float:
+        return self.dmax_mm / 1000.0
+
+    def step_angle(self, step: float) -> float:
+        """Angle of a step in rad, counter-clockwise, 0 = straight ahead (REP-103)."""
+        return (step - self.afrt) * 2.0 * math.pi / self.ares
+
+    def angles(self, start: int, n: int, cluster: int = 1) -> np.ndarray:
+        """float32 angles of the `n` values of a scan from step `start` grouped by `cluster`.
+
+        A cluster of c steps is reported at the centre of its steps.
+        """
+        c = max(cluster, 1)
+        centres = start + np.arange(n, dtype=np.float64) * c + (c - 1) / 2.0
+        return ((centres - self.afrt) * (2.0 * math.pi / self.ares)).astype(np.float32)
+
+    def ranges_m(self, values: np.ndarray) -> np.ndarray:
+        """float32 metres; NaN where the value is an error code (< DMIN) or beyond DMAX."""
+        ranges = values.astype(np.float32) * np.float32(0.001)
+        ranges[(values < self.dmin_mm) | (values > self.dmax_mm)] = np.nan
+        return ranges
