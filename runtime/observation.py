@@ -51,12 +51,22 @@ class Observation:
 
 @dataclass(frozen=True)
 class _BeamLookup:
-    """Per-scan-geometry constants: which beam owns each cell, and the beams' unit vectors."""
+    """Per-scan-geometry constants: which beams cross each cell, and the beams' unit vectors.
+
+    The beams sorted by angle (with copies across ±π, for sectors that straddle the seam behind
+    the robot) are the columns of a sparse table of running maxima; the beams that cross a cell
+    are one contiguous run of columns, so the largest free distance among them is the larger of
+    two table entries, `query_a` and `query_b` (flat indices; both point at a −inf sentinel for a
+    cell that no beam crosses).
+    """
 
     angles: np.ndarray  # float32 copy of the angle array this lookup was made for (cache key)
-    cell_beam: np.ndarray  # intp [S*S]: beam index, or n (a sentinel beam) outside the FOV
-    cos: np.ndarray  # float32 [n]
-    sin: np.ndarray  # float32 [n]
+    sorted_beams: np.ndarray  # intp [m]: beam index of each table column
+    query_a: np.ndarray  # intp [S*S]
+    query_b: np.ndarray  # intp [S*S]
+    table: np.ndarray  # float32 [levels, m + 1], refilled every tick; last column −inf
+    cos: np.ndarray  # float64 [n]: hits are placed in float64, so that a hit on a cell
+    sin: np.ndarray  # float64 [n]   boundary lands where a float64 reference puts it
 
 
 class ObservationBuilder:
@@ -74,7 +84,19 @@ class ObservationBuilder:
         cell_x = np.repeat(centres, size)
         cell_y = np.tile(centres, size)
         self._cell_rho = np.hypot(cell_x, cell_y).astype(np.float32)
-        self._cell_phi = np.arctan2(cell_y, cell_x)
+        # The angular sector each cell covers, from its corners (relative to its centre's
+        # bearing, so that sectors behind the robot may run past ±π).
+        phi = np.arctan2(cell_y, cell_x)
+        corners = [
+            np.arctan2(cell_y + dy, cell_x + dx) - phi
+            for dx in (-res / 2, res / 2)
+            for dy in (-res / 2, res / 2)
+        ]
+        corners = (np.stack(corners) + math.pi) % (2.0 * math.pi) - math.pi
+        # Widened by a hair, so that a beam running exactly along a cell edge (0°, ±90°, 45°:
+        # common angles) counts for the cells on both sides despite rounding.
+        self._sector_lo = phi + corners.min(axis=0) - 1e-9
+        self._sector_hi = phi + corners.max(axis=0) + 1e-9
         self._footprint = np.flatnonzero(self._cell_rho <= spec.robot_radius)
         # Pedestrian disks are drawn on a padded copy of the grid, so that a disk crossing the
         # map edge needs no bounds checks: the window of cells around a pedestrian's own cell
@@ -98,10 +120,11 @@ class ObservationBuilder:
         self._sensor_flat = self.sensor_map.reshape(-1)
         self._ped_flat = self.ped_map.reshape(3, -1)
         self._cell_free_dist = np.empty(size * size, np.float32)
+        self._cell_free_b = np.empty(size * size, np.float32)
         self._unknown_cells = np.empty(size * size, bool)
 
         self._lookup: _BeamLookup | None = None
-        self._free_dist = np.empty(1, np.float32)  # per beam + sentinel; sized by the lookup
+        self._free_dist = np.empty(0, np.float32)  # per beam; sized by the lookup
         if angles is not None:
             self._beam_lookup(np.asarray(angles, np.float32))
 
@@ -174,38 +197,39 @@ class ObservationBuilder:
             return lookup
         n = len(angles)
         wrapped = (angles.astype(np.float64) + math.pi) % (2.0 * math.pi) - math.pi
-        cell_beam = np.full(self._cell_phi.shape, n, np.intp)
-        if n:
-            order = np.argsort(wrapped, kind="stable")
-            ordered = wrapped[order]
-            gaps = np.diff(ordered)
-            gaps = gaps[gaps > 0]
-            # A cell belongs to its nearest beam if it lies within half a beam spacing of it:
-            # that covers a regular scan without holes and extends its FOV by half a step at
-            # each end, while gaps wider than the spacing stay unknown.
-            tolerance = 0.5 * float(np.median(gaps)) + 1e-9 if len(gaps) else 1e-9
-            # Neighbours across ±π, so that a 360° scan has no seam behind the robot.
-            ext_angles = np.concatenate(
-                ([ordered[-1] - 2 * math.pi], ordered, [ordered[0] + 2 * math.pi])
-            )
-            ext_beams = np.concatenate(([order[-1]], order, [order[0]]))
-            right = np.searchsorted(ext_angles, self._cell_phi)  # in 1..n+1, see ext_angles
-            left = right - 1
-            d_left = np.abs(self._cell_phi - ext_angles[left])
-            d_right = np.abs(ext_angles[right] - self._cell_phi)
-            nearest = np.where(d_left <= d_right, left, right)
-            distance = np.minimum(d_left, d_right)
-            inside = distance <= tolerance
-            cell_beam[inside] = ext_beams[nearest[inside]]
+        order = np.argsort(wrapped, kind="stable")
+        # Columns: the beams by angle, plus their copies one turn away that sectors reach.
+        lo, hi = self._sector_lo, self._sector_hi
+        column_angle = np.concatenate(
+            (wrapped[order] - 2 * math.pi, wrapped[order], wrapped[order] + 2 * math.pi)
+        )
+        column_beam = np.concatenate((order, order, order))
+        keep = (column_angle >= lo.min()) & (column_angle <= hi.max())
+        column_angle, column_beam = column_angle[keep], column_beam[keep]
+        m = len(column_angle)
+        # The run of columns [first, last] whose beams lie inside each cell's sector.
+        first = np.searchsorted(column_angle, lo, side="left")
+        last = np.searchsorted(column_angle, hi, side="right") - 1
+        count = last - first + 1
+        crossed = count > 0
+        level = np.zeros_like(count)
+        level[crossed] = np.floor(np.log2(count[crossed])).astype(count.dtype)
+        levels = int(level.max()) + 1
+        width = m + 1  # one −inf sentinel column
+        query_a = np.where(crossed, level * width + first, m)
+        query_b = np.where(crossed, level * width + last - (1 << level) + 1, m)
+        table = np.full((levels, width), -np.inf, np.float32)
         lookup = _BeamLookup(
             angles=angles.copy(),
-            cell_beam=cell_beam,
-            cos=np.cos(wrapped).astype(np.float32),
-            sin=np.sin(wrapped).astype(np.float32),
+            sorted_beams=column_beam,
+            query_a=query_a.astype(np.intp),
+            query_b=query_b.astype(np.intp),
+            table=table,
+            cos=np.cos(angles.astype(np.float64)),
+            sin=np.sin(angles.astype(np.float64)),
         )
         self._lookup = lookup
-        self._free_dist = np.empty(n + 1, np.float32)
-        self._free_dist[n] = -np.inf  # the sentinel beam: nothing is free outside the FOV
+        self._free_dist = np.empty(n, np.float32)
         return lookup
 
     def _render_sensor_map(
@@ -224,25 +248,37 @@ class ObservationBuilder:
         lookup = self._beam_lookup(np.asarray(angles, np.float32))
         if len(ranges) != len(lookup.angles):
             raise ValueError(f"scan has {len(ranges)} ranges but {len(lookup.angles)} angles")
-        n = len(ranges)
         with np.errstate(invalid="ignore"):  # NaN compares False: neither a hit nor a no-return
             hit = (ranges >= range_min) & (ranges < range_max)
             no_return = ranges >= range_max
         # Per beam, the distance up to which it saw free space: the hit, range_max for a
         # no-return, nothing (−inf) for an invalid beam.
         free_dist = self._free_dist
-        free_dist[:n] = -np.inf
-        np.copyto(free_dist[:n], ranges, where=hit)
-        free_dist[:n][no_return] = range_max
-        np.take(free_dist, lookup.cell_beam, out=self._cell_free_dist)
+        free_dist.fill(-np.inf)
+        np.copyto(free_dist, ranges, where=hit)
+        free_dist[no_return] = range_max
+        # Sparse table: level j, column i holds the largest free distance of columns
+        # i .. i + 2^j − 1.
+        table = lookup.table
+        m = len(lookup.sorted_beams)
+        np.take(free_dist, lookup.sorted_beams, out=table[0, :m])
+        for j in range(1, len(table)):
+            step, count = 1 << (j - 1), m - (1 << j) + 1
+            below = table[j - 1]
+            np.maximum(below[:count], below[step : step + count], out=table[j, :count])
+        flat_table = table.reshape(-1)
+        np.take(flat_table, lookup.query_a, out=self._cell_free_dist)
+        np.take(flat_table, lookup.query_b, out=self._cell_free_b)
+        np.maximum(self._cell_free_dist, self._cell_free_b, out=self._cell_free_dist)
 
-        # free where the cell centre is nearer than its beam's free distance, unknown elsewhere
+        # free where the cell centre is nearer than the free distance of some beam crossing the
+        # cell, unknown elsewhere
         np.greater_equal(self._cell_rho, self._cell_free_dist, out=self._unknown_cells)
         flat.fill(spec.free)
         flat[self._unknown_cells] = spec.unknown
 
         # occupied: every hit's own cell, whichever beam owns that cell
-        r = ranges[hit]
+        r = ranges[hit].astype(np.float64)
         half, res, size = spec.half_extent, spec.resolution, spec.map_size
         rows = np.floor((half - r * lookup.cos[hit]) / res)
         cols = np.floor((half - r * lookup.sin[hit]) / res)

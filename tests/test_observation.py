@@ -59,10 +59,10 @@ def test_arrays_are_reused_and_copy_keeps_a_snapshot():
 
 def test_wall_straight_ahead_at_one_metre():
     # An endless wall x = 1.0625 m (the middle of row 15, which spans 1.0..1.125 m ahead),
-    # seen by 721 beams over 180°; beams too flat to meet it within 30 m are no-returns.
-    angles = degrees(-90, 90, 721)
-    with np.errstate(divide="ignore"):
-        ranges = (1.0625 / np.cos(angles.astype(np.float64))).astype(np.float32)
+    # seen by 720 beams 0.25° apart within ±89.875°; beams too flat to meet it within 30 m
+    # are no-returns.
+    angles = degrees(-89.875, 89.875, 720)
+    ranges = (1.0625 / np.cos(angles.astype(np.float64))).astype(np.float32)
     ranges[ranges > 30.0] = np.inf
     grid = build(ranges=ranges, angles=angles, range_max=30.0).sensor_map[0, 0]
 
@@ -81,23 +81,31 @@ def test_wall_straight_ahead_at_one_metre():
 
 
 def test_field_of_view_edges():
-    # 91 no-return beams from −45° to +45°: a cell is seen when its centre lies within half a
-    # beam step (0.5°) of a beam.
+    # 91 no-return beams from −45° to +45°: a cell is seen when a beam crosses it.
     angles = degrees(-45, 45, 91)
     grid = build(ranges=np.full(91, np.inf, np.float32), angles=angles).sensor_map[0, 0]
-    assert grid[0, 0] == FREE  # (2.9375, 2.9375): exactly 45° to the left
-    assert grid[0, 47] == FREE  # exactly 45° to the right
-    assert grid[1, 0] == UNK  # (2.8125, 2.9375): 46.2°
-    assert grid[0, 1] == FREE  # (2.9375, 2.8125): 43.8°
-    assert grid[20, 30] == UNK  # (0.4375, −0.8125): −61.7°
+    assert grid[0, 0] == FREE  # x, y in [2.875, 3]: 43.8°..46.2°, crossed by 44° and 45°
+    assert grid[0, 47] == FREE  # its mirror image on the right
+    assert grid[0, 1] == FREE  # 42.5°..45°
+    assert grid[2, 0] == UNK  # x in [2.625, 2.75], y in [2.875, 3]: 46.3°..48.8°
+    assert grid[20, 30] == UNK  # around −62°
     assert grid[10, 23] == FREE  # straight ahead
     assert grid[30, 23] == UNK  # behind
-    # a cell is free exactly when its centre is within 45.5° of straight ahead
-    x = 3.0 - (np.arange(48) + 0.5) * 0.125
-    bearing = np.degrees(np.abs(np.arctan2(x[None, :], x[:, None])))
-    seen = bearing <= 45.5
-    seen[np.hypot(x[:, None], x[None, :]) <= 0.17] = False
-    assert np.array_equal(grid == FREE, seen)
+    # every cell, against its corners' bearings (cells with a beam on a sector edge skipped)
+    beams = np.degrees(angles.astype(np.float64))
+    for row in range(48):
+        for col in range(48):
+            x0, y0 = 3.0 - (row + 1) * 0.125, 3.0 - (col + 1) * 0.125
+            if math.hypot(x0 + 0.0625, y0 + 0.0625) <= 0.17 or x0 < 0:
+                continue
+            corner = [
+                math.degrees(math.atan2(y0 + dy, x0 + dx)) for dx in (0, 0.125) for dy in (0, 0.125)
+            ]
+            lo, hi = min(corner), max(corner)
+            if np.any(np.abs(beams - lo) < 1e-4) or np.any(np.abs(beams - hi) < 1e-4):
+                continue
+            crossed = bool(np.any((beams > lo) & (beams < hi)))
+            assert (grid[row, col] == FREE) == crossed, (row, col)
 
 
 def test_invalid_beams_are_unknown_and_no_returns_free():
