@@ -71,26 +71,27 @@ def topic_key(robot_id: str, topic: str) -> str:
 class RateLimiter:
     """At most `hz` admissions per second on average, phase-locked to the first admission.
 
-    A tick that arrives up to a quarter period early still counts as on time, so a 60 Hz loop
-    with jitter publishes a 30 Hz topic on exactly every second tick instead of slipping to
-    every third; after a stall it resumes at the rate instead of bursting to catch up.
+    A call up to half a caller period early (a quarter of ours at most) counts as on time, so a
+    jittery 60 Hz loop publishes a 30 Hz topic on exactly every second tick instead of slipping
+    to every third; after a stall it resumes at the rate instead of bursting to catch up.
     `hz <= 0` never admits; `hz = inf` always admits."""
 
     def __init__(self, hz: float) -> None:
         self.period_ns = 0 if hz == float("inf") else (-1 if hz <= 0 else round(1e9 / hz))
-        self._slack_ns = self.period_ns // 4
         self._next_ns: int | None = None
+        self._last_call_ns: int | None = None
 
     def due(self, now_ns: int) -> bool:
         if self.period_ns <= 0:
             return self.period_ns == 0
-        if self._next_ns is not None and now_ns < self._next_ns - self._slack_ns:
+        previous, self._last_call_ns = self._last_call_ns, now_ns
+        slack = self.period_ns // 4
+        if previous is not None:
+            slack = min(slack, max(0, now_ns - previous) // 2)
+        if self._next_ns is not None and now_ns < self._next_ns - slack:
             return False
-        if self._next_ns is None:
-            self._next_ns = now_ns
-        self._next_ns = max(
-            self._next_ns + self.period_ns, now_ns + self.period_ns - self._slack_ns
-        )
+        next_ns = now_ns if self._next_ns is None else self._next_ns
+        self._next_ns = max(next_ns + self.period_ns, now_ns + self.period_ns - slack)
         return True
 
 
