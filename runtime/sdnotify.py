@@ -35,6 +35,7 @@ class SdNotifier:
         )
         self._clock = clock
         self._last_watchdog: float | None = None
+        self._last_status: str | None = None
         self._sock: socket.socket | None = None
         self.sent = 0
         self.errors = 0
@@ -70,7 +71,9 @@ class SdNotifier:
 
     def ready(self, status: str | None = None) -> bool:
         """READY=1: start-up finished (the loop runs); optionally with a status line."""
-        return self._send("READY=1" if status is None else f"READY=1\n{_status_line(status)}")
+        if status is None:
+            return self._send("READY=1")
+        return self._send_status(_status_line(status), prefix="READY=1\n")
 
     def watchdog(self) -> bool:
         """WATCHDOG=1, at most once per `watchdog_interval_s`; safe to call on every tick.
@@ -83,12 +86,20 @@ class SdNotifier:
         now = self._clock()
         if self._last_watchdog is not None and now - self._last_watchdog < interval:
             return False
+        # A failed ping (queue full) is retried on the next call, not one interval later.
+        if not self._send("WATCHDOG=1"):
+            return False
         self._last_watchdog = now
-        return self._send("WATCHDOG=1")
+        return True
 
     def status(self, text: str) -> bool:
-        """STATUS=...: the one-line state `systemctl status` shows."""
-        return self._send(_status_line(text))
+        """STATUS=...: the one-line state `systemctl status` shows.
+
+        A text equal to the last one sent is not sent again (returns False), so the loop may
+        call this every tick; text that changes every tick (rates, counters) belongs at 1 Hz.
+        """
+        line = _status_line(text)
+        return line != self._last_status and self._send_status(line)
 
     def stopping(self) -> bool:
         """STOPPING=1: shutdown has begun, so the manager does not mistake it for a hang."""
@@ -104,6 +115,12 @@ class SdNotifier:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
+
+    def _send_status(self, line: str, prefix: str = "") -> bool:
+        sent = self._send(prefix + line)
+        if sent:
+            self._last_status = line
+        return sent
 
     def _send(self, message: str) -> bool:
         if self._sock is None:

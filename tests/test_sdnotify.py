@@ -98,6 +98,36 @@ def test_watchdog_is_rate_limited_to_half_the_period(path_socket) -> None:
     assert _drain(sock) == [b"WATCHDOG=1"] * 4
 
 
+def test_unchanged_status_is_sent_once(path_socket) -> None:
+    address, sock = path_socket
+    notifier = SdNotifier.from_env({"NOTIFY_SOCKET": address})
+    assert notifier.ready(status="running")
+    assert not notifier.status("running")
+    assert notifier.status("kobuki lost")
+    assert not notifier.status("kobuki lost")
+    assert notifier.status("running")
+    assert _drain(sock) == [b"READY=1\nSTATUS=running", b"STATUS=kobuki lost", b"STATUS=running"]
+
+
+def _fill_queue(notifier: SdNotifier) -> None:
+    while notifier.stopping():
+        pass
+
+
+def test_dropped_messages_are_not_remembered_as_sent(path_socket) -> None:
+    address, sock = path_socket
+    clock = FakeClock()
+    notifier = SdNotifier(address, watchdog_usec=2_000_000, clock=clock)
+    _fill_queue(notifier)
+    assert not notifier.status("degraded")
+    assert not notifier.watchdog()
+    _drain(sock)
+    # Same instant: the dropped ping and the dropped status go out now, not an interval later.
+    assert notifier.status("degraded")
+    assert notifier.watchdog()
+    assert _drain(sock) == [b"STATUS=degraded", b"WATCHDOG=1"]
+
+
 def test_watchdog_with_the_real_clock(path_socket) -> None:
     address, sock = path_socket
     notifier = SdNotifier.from_env({"NOTIFY_SOCKET": address, "WATCHDOG_USEC": "200000"})
