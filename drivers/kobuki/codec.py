@@ -8,6 +8,7 @@ them) and both sides encode (the driver sends commands, the emulator sends feedb
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import asdict, dataclass, fields
@@ -59,6 +60,11 @@ def chain_fits(payload: bytes | bytearray, start: int, end: int) -> bool:
     return i == end
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
+
 class SubPayload:
     """A fixed-size record `ID | size | struct`: subclasses are dataclasses whose fields follow
     `STRUCT` in order (tuple fields take as many struct items as they hold)."""
@@ -75,7 +81,7 @@ class SubPayload:
         return cls(*cls.STRUCT.unpack(data))
 
     def data_bytes(self) -> bytes:
-        return self.STRUCT.pack(*(getattr(self, f.name) for f in fields(self)))  # type: ignore[arg-type]
+        return self.STRUCT.pack(*[getattr(self, name) for name in _field_names(type(self))])
 
     def to_bytes(self) -> bytes:
         data = self.data_bytes()

@@ -162,6 +162,8 @@ class FrameParser(Generic[T]):
     def _superseding_frame(self, buf: bytearray, p: int, end: int, final: bool) -> int:
         """Start of a valid frame whose header lies inside the frame [p, end); 0 if none, -1 if
         such a candidate needs more bytes to decide."""
+        if not final and end == len(buf) and buf[end - 1] == 0xAA:
+            return -1  # the checksum byte may start a header: wait for the byte after it
         q = buf.find(HEADER, p + 2, end + 1)
         while q >= 0:
             verdict = self._candidate(buf, q, final)
