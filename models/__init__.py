@@ -7,6 +7,7 @@ from sli.models.checkpoint import (
     FORMAT_VERSION,
     Checkpoint,
     CheckpointError,
+    checkpoint_payload,
     load_checkpoint,
     save_checkpoint,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "Provenance",
     "arch_name",
     "build_networks",
+    "checkpoint_payload",
     "code_version",
     "load_checkpoint",
     "make_provenance",

@@ -65,16 +65,13 @@ class Checkpoint:
         return FusedPolicy(self.planner, self.interaction).eval()
 
 
-def save_checkpoint(
-    path: str | os.PathLike[str],
-    planner: PlanningNet,
-    interaction: InteractionNet,
-    provenance: Provenance,
-) -> None:
-    """Write atomically: the file at `path` is either the old one or the complete new one."""
+def checkpoint_payload(
+    planner: PlanningNet, interaction: InteractionNet, provenance: Provenance
+) -> dict[str, Any]:
+    """The dict that `save_checkpoint` writes (plain containers and tensors only)."""
     if planner.spec != interaction.spec:
         raise ValueError("planner and interaction networks were built for different specs")
-    payload = {
+    return {
         "format": FORMAT_TAG,
         "version": FORMAT_VERSION,
         "planning": _network_entry(planner),
@@ -82,6 +79,16 @@ def save_checkpoint(
         "obs_spec": dataclasses.asdict(planner.spec),
         "provenance": provenance.to_dict(),
     }
+
+
+def save_checkpoint(
+    path: str | os.PathLike[str],
+    planner: PlanningNet,
+    interaction: InteractionNet,
+    provenance: Provenance,
+) -> None:
+    """Write atomically: the file at `path` is either the old one or the complete new one."""
+    payload = checkpoint_payload(planner, interaction, provenance)
     with atomic_write(path) as f:
         torch.save(payload, f)
 
