@@ -128,8 +128,8 @@ class ReplyParser:
             if len(line) > MAX_LINE:
                 self.garbage_bytes += len(line) - KEEP_TAIL
                 line, overlong = line[-KEEP_TAIL:], True
-            self._pending.append((line, overlong, False))
-            while self._pending:
+            self._line(line, overlong, False, out)
+            while self._pending:  # lines handed back by a rejected reply
                 self._line(*self._pending.popleft(), out)
         return out
 
@@ -146,6 +146,7 @@ class ReplyParser:
         self._status: str | None = None
         self._kind = "none"
         self._scan: ScanRequest | None = None
+        self._expected = 0  # data characters the scan echo implies
         self._chars = 0
         self._short_seen = False
 
@@ -175,9 +176,9 @@ class ReplyParser:
         self._lines = [match.group()]
 
     def _status_line(self, line: bytes) -> None:
-        if len(line) == 3 and line_checksum_ok(line):
+        if len(line) == 3 and line[:2].isalnum() and line_checksum_ok(line):
             status = line[:2].decode("ascii")
-        elif len(line) == 1 and 0x21 <= line[0] <= 0x7E:  # SCIP 1.1 answers with one character
+        elif len(line) == 1 and line.isalnum():  # SCIP 1.1 answers with one character
             status = line.decode("ascii")
         else:
             self._reject(line, "checksum" if len(line) == 3 else "malformed")
@@ -186,6 +187,7 @@ class ReplyParser:
         self._kind = _layout(command, status)
         if self._kind == "scan":
             self._scan = ScanRequest.from_echo(self._lines[0])
+            self._expected = self._scan.n_values * self._scan.width
         self._status = status
         self._lines.append(line)
 
@@ -199,8 +201,7 @@ class ReplyParser:
                 return
             self._short_seen = len(line) < _FULL_LINE
             self._chars += len(line) - 1
-            assert self._scan is not None
-            if self._chars > self._scan.n_values * self._scan.width:
+            if self._chars > self._expected:
                 self._reject(line, "malformed")
                 return
         elif kind in ("scan", "time"):  # the timestamp line
@@ -246,7 +247,7 @@ class ReplyParser:
             else:
                 scan = self._scan
                 assert scan is not None
-                if self._chars != scan.n_values * scan.width:
+                if self._chars != self._expected:
                     self._reject(b"", "malformed")
                     return
                 data = join_block(data_lines[1:])
