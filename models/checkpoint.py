@@ -121,7 +121,9 @@ def _torch_load(data: bytes) -> object:
             warnings.simplefilter("ignore")  # protocol notices are not the user's problem
             return torch.load(io.BytesIO(data), weights_only=True, map_location="cpu")
     except pickle.UnpicklingError as e:
-        if "weights only" in str(e).lower():
+        # The weights-only unpickler names the class or function it blocked as a GLOBAL; any
+        # other unpickling failure means the bytes are not a pickle of plain data at all.
+        if "global" in str(e).lower():
             raise CheckpointError(
                 "refused: holds objects other than tensors and plain containers "
                 "(loading it could run code)"
