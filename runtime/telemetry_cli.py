@@ -40,6 +40,7 @@ PROG = "sli-telemetry"
 STREAMS = ("state", "stats", "events")
 DEFAULT_ROBOT_ID = "sim"
 DEFAULT_STATUS_TIMEOUT = 3.0
+STATUS_RETRY_S = 0.1
 WATCH_REFRESH_S = 0.25
 WATCH_EVENTS = 8
 _INBOX_SIZE = 1024  # samples waiting for the printer; beyond that, the oldest news is dropped
@@ -152,8 +153,15 @@ def _text(sample: zenoh.Sample) -> str:
 
 
 def status(session: zenoh.Session, key: str, timeout: float, out: TextIO) -> int:
-    for reply in session.get(key, timeout=timeout):
-        if reply.ok is not None:
+    # A query that no known queryable matches ends at once; ask again until the timeout, so a
+    # robot that is still starting (or whose declaration is still on its way) gets its chance.
+    deadline = time.monotonic() + timeout
+    while (remaining := deadline - time.monotonic()) > 0:
+        for reply in session.get(key, timeout=remaining):
+            if reply.ok is None:
+                error = reply.err.payload.to_string()
+                print(f"{PROG}: {key} answered with an error: {error}", file=sys.stderr)
+                return 1
             try:
                 message = json.loads(reply.ok.payload.to_bytes())
             except ValueError:
@@ -162,11 +170,7 @@ def status(session: zenoh.Session, key: str, timeout: float, out: TextIO) -> int
             out.write(json.dumps(message, indent=2) + "\n")
             out.flush()
             return 0
-        print(
-            f"{PROG}: {key} answered with an error: {reply.err.payload.to_string()}",
-            file=sys.stderr,
-        )
-        return 1
+        time.sleep(min(STATUS_RETRY_S, max(0.0, deadline - time.monotonic())))
     print(
         f"{PROG}: nobody answered on {key} within {timeout:g} s "
         "(is sli-runtime running with this --robot-id, and are the endpoints right?)",
