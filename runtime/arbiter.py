@@ -1,0 +1,68 @@
+"""When the robot beeps: the model's beep probability (SLI) or a paper baseline rule (FD, FDV),
+turned into rate-limited beep starts.
+
+SLI: the beep state switches on when the probability reaches `threshold` and off when it falls
+below `threshold − hysteresis`, so a probability hovering at the threshold does not chatter.
+Rules: the state is the rule's decision. In either mode a beep starts when the state is on and
+the previous beep started at least `min_interval_s` ago: a sustained "beep" request repeats at
+that interval, and no two beeps are ever closer.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sli.runtime.interaction import Interaction
+
+SLI = Interaction("sli")
+
+
+class BeepArbiter:
+    def __init__(
+        self,
+        threshold: float = 0.5,
+        hysteresis: float = 0.1,
+        min_interval_s: float = 1.0,
+        interaction: Interaction = SLI,
+    ) -> None:
+        if not 0.0 <= hysteresis <= threshold:
+            raise ValueError("hysteresis must be between 0 and the threshold")
+        if min_interval_s < 0.0:
+            raise ValueError("min_interval_s must not be negative")
+        self.threshold = threshold
+        self.hysteresis = hysteresis
+        self.min_interval_ns = round(min_interval_s * 1e9)
+        self.interaction = interaction
+        self.active = False  # the beep state (what the robot wants), not the sound itself
+        self.beeps = 0
+        self._last_beep_ns: int | None = None
+
+    def update(
+        self,
+        now_ns: int,
+        beep_prob: float = 0.0,
+        rel_pos: np.ndarray | None = None,
+        vel: np.ndarray | None = None,
+    ) -> bool:
+        """True when a beep should start now. SLI reads `beep_prob` (a non-finite probability
+        counts as 0); the rules read the pedestrians' positions relative to the robot
+        (`rel_pos`, [n, 2]) and their velocities (`vel`, [n, 2]), in any one frame."""
+        if self.interaction.kind == "sli":
+            p = beep_prob if math.isfinite(beep_prob) else 0.0
+            if p >= self.threshold:
+                self.active = True
+            elif p < self.threshold - self.hysteresis:
+                self.active = False
+        else:
+            rel = np.zeros((0, 2)) if rel_pos is None else np.asarray(rel_pos).reshape(-1, 2)
+            vel = np.zeros_like(rel) if vel is None else np.asarray(vel).reshape(-1, 2)
+            self.active = self.interaction.rule_beep(rel, vel)
+        if not self.active:
+            return False
+        if self._last_beep_ns is not None and now_ns - self._last_beep_ns < self.min_interval_ns:
+            return False
+        self._last_beep_ns = now_ns
+        self.beeps += 1
+        return True
