@@ -251,6 +251,7 @@ class HokuyoDevice:
             if say_goodbye:  # leave the sensor idle with its laser off
                 port.write(b"QT" + LF)
                 port.flush()
+                self._tap("tx", b"QT" + LF)
         with contextlib.suppress(serial.SerialException, OSError):
             port.close()
         if not self._stop.is_set():
@@ -271,8 +272,7 @@ class HokuyoDevice:
                 if failures >= self._max_failures:
                     return
                 self._count("recoveries")
-                self._write(b"QT")
-                self._drain()
+                self._stop_and_drain()
 
     # --- set-up -----------------------------------------------------------------------------
 
@@ -293,7 +293,7 @@ class HokuyoDevice:
             rx_before = self._rx_bytes
             qt, _, others = self._transact(b"QT")
             if others or (qt is None and self._rx_bytes > rx_before):
-                self._drain()  # a stream was running (QT stopped it) or junk: start clean
+                self._stop_and_drain()  # a stream was running, or junk: start clean
                 continue
             if qt is None:
                 continue
@@ -445,13 +445,15 @@ class HokuyoDevice:
             raise _Fault(f"{name} answered {reply.status}: {meaning}")
         return reply
 
-    def _drain(self) -> None:
-        """Read and discard until the line has been quiet for a while (a stream has stopped)."""
+    def _stop_and_drain(self) -> None:
+        """QT, then read and discard until the line has been quiet for a while. QT again every
+        half second while data keeps coming (an earlier QT may have been lost)."""
         info = self._info
         quiet_ns = int(1e9 * (max(0.1, 2.5 * info.geometry.scan_period_s) if info else 0.25))
         port = self._serial
         assert port is not None
-        start = last = time.monotonic_ns()
+        self._write(b"QT")
+        start = last = last_qt = time.monotonic_ns()
         while not self._stop.is_set():
             try:
                 data = port.read(port.in_waiting or 1)
@@ -465,6 +467,9 @@ class HokuyoDevice:
                 break
             if now - start > 3_000_000_000:
                 raise _Fault("the sensor does not stop sending")
+            if now - last_qt > 500_000_000:
+                self._write(b"QT")
+                last_qt = now
         self._parser.reset()
         self._backlog = []
 
