@@ -29,7 +29,7 @@ def test_sustained_request_repeats_at_the_minimum_interval():
     starts = [i for i in range(3 * 50) if arb.update(i * tick, 0.9)]
     assert starts == [0, 50, 100]
     assert arb.beeps == 3
-    # at 60 Hz, 60 ticks of S // 60 ns are 40 ns short of a second: the next beep waits one more tick
+    # at 60 Hz, 60 ticks of S // 60 ns are 40 ns short of a second: one more tick to wait
     arb = BeepArbiter(min_interval_s=1.0)
     assert [i for i in range(125) if arb.update(i * TICK, 0.9)] == [0, 61, 122]
 
