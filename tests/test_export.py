@@ -15,8 +15,8 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from sli.export import build as export_build
 from sli.export import export_checkpoint
-from sli.export import pipeline as export_pipeline
 from sli.export.cli import main as export_main
 from sli.export.onnx_export import set_metadata
 from sli.export.probes import structured_probes, verification_probes
@@ -121,7 +121,7 @@ def test_dynamic_batch_runs_a_whole_batch(tmp_path):
 
 
 def test_a_model_that_disagrees_with_torch_is_not_written(tmp_path, monkeypatch, capsys):
-    real_export = export_pipeline.export_fused
+    real_export = export_build.export_fused
 
     def corrupted_export(*args, **kwargs):  # what a faulty exporter would hand back
         model = real_export(*args, **kwargs)
@@ -130,7 +130,7 @@ def test_a_model_that_disagrees_with_torch_is_not_written(tmp_path, monkeypatch,
         biggest.CopyFrom(onnx.numpy_helper.from_array(weights.astype(np.float32), biggest.name))
         return model
 
-    monkeypatch.setattr(export_pipeline, "export_fused", corrupted_export)
+    monkeypatch.setattr(export_build, "export_fused", corrupted_export)
     ckpt = write_checkpoint(tmp_path / "c.pt", "compact", seed=5, gain=50.0)
     out = tmp_path / "c.onnx"
     assert export_main([str(ckpt), "-o", str(out)]) == 1
