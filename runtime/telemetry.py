@@ -34,10 +34,10 @@ from sli.runtime.telemetry_payloads import (
     STATS_SCHEMA,
     STATUS_SCHEMA,
     Goal,
+    MapsEncoder,
     PayloadError,
     ScanEncoder,
     dumps_compact,
-    encode_maps,
     encode_state,
     parse_estop,
     parse_goal,
@@ -150,6 +150,7 @@ class Telemetry:
         self.publish_errors = 0
         self._last_stats: dict[str, Any] | None = None
         self._scan_encoder = ScanEncoder()
+        self._maps_encoder = MapsEncoder()
 
         # Mailbox. Goals: latest wins (a deque's append/popleft are atomic). Tracks: one
         # reference swap. E-stop: a lock held for a few assignments, see estop().
@@ -227,7 +228,7 @@ class Telemetry:
         if not (topic.matched and topic.limiter.due(now_ns)) or self._closed:
             return False
         header = self._header(topic, now_ns, MAPS_SCHEMA)
-        return self._put(topic, encode_maps(header, sensor_map, ped_map, resolution))
+        return self._put(topic, self._maps_encoder.encode(header, sensor_map, ped_map, resolution))
 
     def publish_stats(
         self, now_ns: int, stats: Mapping[str, Any] | Callable[[], Mapping[str, Any]]

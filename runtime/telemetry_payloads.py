@@ -108,25 +108,35 @@ def encode_state(
 
 class ScanEncoder:
     """Scan → `sli.scan/1`. A driver hands the same angles array with every scan, so the
-    beam geometry is worked out once per array and reused."""
+    beam geometry is worked out once per array and reused, and the conversion to millimetres
+    runs in buffers kept between calls (fresh temporaries cost more than the arithmetic)."""
 
     def __init__(self) -> None:
         self._angles: np.ndarray | None = None
         self._geometry: dict[str, Any] = {}
+        self._metres = np.empty(0, np.float32)
+        self._mm = np.empty(0, "<u2")
 
     def encode(self, header: dict[str, Any], scan: Scan) -> bytes:
         if scan.angles is not self._angles:
             self._geometry = scan_geometry(scan.angles)
             self._angles = scan.angles
-        ranges = np.asarray(scan.ranges, dtype=np.float64)
-        valid = np.isfinite(ranges) & (ranges > 0.0)
-        mm = np.where(valid, np.clip(np.rint(ranges * 1000.0), 1, _MM_MAX), 0).astype("<u2")
+        if self._mm.size != scan.ranges.size:
+            self._metres = np.empty(scan.ranges.size, np.float32)
+            self._mm = np.empty(scan.ranges.size, "<u2")
+        mm = self._metres
+        np.multiply(scan.ranges, 1000.0, out=mm, casting="unsafe")
+        # No return (NaN, ±inf, ≤ 0) becomes 0; beyond 65.535 m saturates.
+        np.nan_to_num(mm, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.clip(mm, 0.0, float(_MM_MAX), out=mm)
+        np.rint(mm, out=mm)
+        self._mm[...] = mm
         header["stamp_ns"] = scan.stamp_ns
         header["range_min"] = _num(float(scan.range_min), 4)
         header["range_max"] = _num(float(scan.range_max), 4)
         header.update(self._geometry)
         header["encoding"] = SCAN_RANGE_ENCODING
-        return _dumps_with_blob(header, "ranges", mm.tobytes())
+        return _dumps_with_blob(header, "ranges", self._mm.tobytes())
 
 
 def scan_geometry(angles: np.ndarray) -> dict[str, Any]:
@@ -155,17 +165,28 @@ def decode_scan(message: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return ranges, angles
 
 
-def encode_maps(
-    header: dict[str, Any], sensor_map: np.ndarray, ped_map: np.ndarray, resolution: float
-) -> bytes:
-    sensor = np.asarray(sensor_map).reshape(1, *np.shape(sensor_map)[-2:])
-    peds = np.asarray(ped_map).reshape(-1, *np.shape(ped_map)[-2:])
-    stack = np.concatenate((sensor, peds)).astype("<f2")
-    header["channels"] = list(MAPS_CHANNELS[: stack.shape[0]])
-    header["resolution"] = resolution
-    header["dtype"] = "<f2"
-    header["shape"] = list(stack.shape)
-    return _dumps_with_blob(header, "data", stack.tobytes())
+class MapsEncoder:
+    """Observation maps → `sli.maps/1`: the sensor map and the pedestrian channels stacked as
+    float16 into a buffer kept between calls."""
+
+    def __init__(self) -> None:
+        self._stack = np.empty((0, 0, 0), "<f2")
+
+    def encode(
+        self, header: dict[str, Any], sensor_map: np.ndarray, ped_map: np.ndarray, resolution: float
+    ) -> bytes:
+        sensor = sensor_map.reshape(-1, *sensor_map.shape[-2:])
+        peds = ped_map.reshape(-1, *ped_map.shape[-2:])
+        shape = (sensor.shape[0] + peds.shape[0], *sensor.shape[1:])
+        if self._stack.shape != shape:
+            self._stack = np.empty(shape, "<f2")
+        self._stack[: sensor.shape[0]] = sensor
+        self._stack[sensor.shape[0] :] = peds
+        header["channels"] = list(MAPS_CHANNELS[: shape[0]])
+        header["resolution"] = resolution
+        header["dtype"] = "<f2"
+        header["shape"] = list(shape)
+        return _dumps_with_blob(header, "data", self._stack.tobytes())
 
 
 def decode_maps(message: Mapping[str, Any]) -> np.ndarray:
