@@ -118,7 +118,6 @@ class ObservationBuilder:
         self.goal = np.empty(spec.goal_shape, np.float32)
         self.observation = Observation(self.sensor_map, self.ped_map, self.goal)
         self._sensor_flat = self.sensor_map.reshape(-1)
-        self._ped_flat = self.ped_map.reshape(3, -1)
         self._cell_free_dist = np.empty(size * size, np.float32)
         self._cell_free_b = np.empty(size * size, np.float32)
         self._unknown_cells = np.empty(size * size, bool)
