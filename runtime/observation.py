@@ -172,19 +172,22 @@ class ObservationBuilder:
             pose, v, omega = (odometry.x, odometry.y, odometry.yaw), odometry.v, odometry.omega
         positions = None if tracks is None else tracks.positions
         velocities = None if tracks is None else tracks.velocities
-        if scan is None:
-            return self.build(None, None, pose, positions, velocities, goal, v, omega)
+        ranges, angles, range_min, range_max = (
+            (None, None, 0.0, math.inf)
+            if scan is None
+            else (scan.ranges, scan.angles, scan.range_min, scan.range_max)
+        )
         return self.build(
-            scan.ranges,
-            scan.angles,
+            ranges,
+            angles,
             pose,
             positions,
             velocities,
             goal,
             v,
             omega,
-            range_min=scan.range_min,
-            range_max=scan.range_max,
+            range_min=range_min,
+            range_max=range_max,
         )
 
     # -- sensor map ---------------------------------------------------------------------------
