@@ -54,6 +54,7 @@ REJECTION_EVENTS_HZ = 2.0  # per input: a flood of bad inputs must not become a 
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_.-]+")
 _PUBLISHED = ("state", "scan", "maps", "stats", "events")
 _INPUTS = ("estop", "goal", "pedestrians")
+_REFUSABLE = ("goal", "pedestrians")
 
 
 def check_robot_id(robot_id: str) -> str:
@@ -105,8 +106,10 @@ class _Topic:
             key, congestion_control=zenoh.CongestionControl.DROP
         )
         self.seq = itertools.count()
-        self.matched = self.publisher.matching_status.matching
+        self.matched = False
+        # Listen first, then read: a change in between reaches the listener, none is lost.
         self._listener = self.publisher.declare_matching_listener(self._on_matching)
+        self.matched = self.publisher.matching_status.matching
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self.matched = status.matching
@@ -121,7 +124,8 @@ class Telemetry:
 
     `session` stays the caller's unless `own_session`; `status` returns the runtime's part of
     the `status` reply (model metadata, safety state, ...) and is called on a zenoh thread;
-    `clock` stamps arriving pedestrian tracks and must be the loop's clock."""
+    `clock` stamps arriving pedestrian tracks and events raised by inputs, and must be the
+    loop's clock (its virtual clock under `--fast`)."""
 
     def __init__(
         self,
@@ -161,8 +165,9 @@ class Telemetry:
         self._estop_reason = ""
         self._estop_unseen = False  # a stop that the loop has not read yet
         self._estop_clear: str | None = None  # a clear request waiting for that read
-        self._rejections = {name: RateLimiter(REJECTION_EVENTS_HZ) for name in _INPUTS}
-        self._suppressed = dict.fromkeys(_INPUTS, 0)
+        # E-stop messages are never rejected (see _on_estop), goals and tracks can be.
+        self._rejections = {name: RateLimiter(REJECTION_EVENTS_HZ) for name in _REFUSABLE}
+        self._suppressed = dict.fromkeys(_REFUSABLE, 0)
         self._rejection_lock = threading.Lock()
 
         self._entities: list[Any] = []
@@ -247,15 +252,16 @@ class Telemetry:
         return self._put(topic, dumps_compact(message))
 
     def event(self, kind: str, now_ns: int | None = None, **details: Any) -> bool:
-        """Publish one event right away (from any thread). Kinds and their fields are listed
-        in docs/telemetry.md; `details` must not reuse the header names."""
+        """Publish one event right away (from any thread), stamped `now_ns` or else `clock()`.
+        Kinds and their fields are listed in docs/telemetry.md; `details` must not reuse the
+        header names."""
         clash = HEADER_KEYS.intersection(details) | ({"kind"} & details.keys())
         if clash:
             raise TypeError(f"event field {sorted(clash)[0]!r} is reserved")
         topic = self._topics["events"]
         if not topic.matched or self._closed:
             return False
-        stamp = time.monotonic_ns() if now_ns is None else now_ns
+        stamp = self._clock() if now_ns is None else now_ns
         message = self._header(topic, stamp, EVENT_SCHEMA)
         message["kind"] = kind
         message.update(details)
