@@ -107,3 +107,10 @@ def test_mid_reply_at_end_of_data():
     assert parser.mid_reply
     parser.feed(SCAN[-1:])
     assert not parser.mid_reply
+
+
+def test_lf_after_a_later_chunk_is_a_line_end_not_half_of_crlf():
+    # "junk\r" | "QT" (no line end) | "\n00P\n\n": the LF ends the QT line.
+    parser = ReplyParser()
+    out = feed_all(parser, b"junk\r", b"QT", b"\n00P\n\n")
+    assert [r.command for r in out] == ["QT"]

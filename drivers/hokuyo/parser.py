@@ -111,8 +111,10 @@ class ReplyParser:
         out: list[Reply] = []
         if not data:
             return out
-        if self._skip_lf and data[:1] == b"\n":  # second half of a CR LF split across reads
-            data = data[1:]
+        if self._skip_lf:
+            self._skip_lf = False
+            if data[:1] == b"\n":  # second half of a CR LF split across reads
+                data = data[1:]
         buf = self._partial + data if self._partial else data
         end = max(buf.rfind(b"\n"), buf.rfind(b"\r"))
         if end < 0:
