@@ -1,0 +1,64 @@
+"""Differential-drive (unicycle) robot with the Kobuki's velocity and acceleration limits.
+
+The robot state is a float64 array [x, y, yaw, v, ω]. A commanded (v, ω) is clamped to the
+velocity bounds and reached through the acceleration limits (speeding up and slowing down have
+their own limits, as on the Kobuki's velocity smoother); the pose follows exact circular arcs over
+each fine step. Plain Python floats: for ten fine steps they beat numpy's per-call overhead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sli.sim.params import SimParams
+
+
+def clamp_command(params: SimParams, v: float, omega: float) -> tuple[float, float]:
+    """The command the base accepts: finite, inside [v_min, v_max] × [-w_max, w_max]."""
+    if not (math.isfinite(v) and math.isfinite(omega)):
+        raise ValueError(f"robot command must be finite, got ({v!r}, {omega!r})")
+    return (
+        min(max(float(v), params.v_min), params.v_max),
+        min(max(float(omega), -params.w_max), params.w_max),
+    )
+
+
+def _ramp(current: float, target: float, up: float, down: float, dt: float) -> float:
+    """One fine step from `current` towards `target`: growing magnitudes (same sign) are limited
+    by `up`, everything else (slowing down, reversing through zero) by `down`."""
+    growing = current * target >= 0.0 and abs(target) > abs(current)
+    limit = (up if growing else down) * dt
+    return current + min(max(target - current, -limit), limit)
+
+
+def integrate(
+    state: np.ndarray, command: tuple[float, float], steps: int, params: SimParams
+) -> np.ndarray:
+    """Advance `state` [x, y, yaw, v, ω] in place by `steps` fine steps under `command`;
+    return the visited states [steps, 5] (after each step)."""
+    dt = params.fine_step
+    x, y, yaw, v, w = (float(s) for s in state)
+    cv, cw = command
+    out = np.empty((steps, 5))
+    for k in range(steps):
+        v = _ramp(v, cv, params.accel_v, params.decel_v, dt)
+        w = _ramp(w, cw, params.accel_w, params.decel_w, dt)
+        if abs(w) < 1e-9:
+            x += v * math.cos(yaw) * dt
+            y += v * math.sin(yaw) * dt
+        else:
+            yaw_next = yaw + w * dt
+            x += v / w * (math.sin(yaw_next) - math.sin(yaw))
+            y -= v / w * (math.cos(yaw_next) - math.cos(yaw))
+            yaw = yaw_next
+        out[k] = (x, y, yaw, v, w)
+    state[:] = out[-1] if steps else state
+    state[2] = wrap_angle(state[2])
+    return out
+
+
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [-π, π)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

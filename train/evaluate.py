@@ -1,0 +1,159 @@
+"""Run and evaluate episodes in the simulator: the engine of `sli-eval`, reusable for training.
+
+A planner is any callable `(world) -> (v, ω, beep_prob | None)`: the privileged expert returns no
+beep probability; a learned model returns its beep head's output, which the `sli` interaction
+thresholds. The interaction decides each step whether the robot beeps: `none`, the FD/FDV rules
+of `sli.runtime.interaction` on the simulated tracker's report, or `sli`.
+
+Episode i of an evaluation uses seed `base_seed + i`, and each episode depends on its seed only,
+so results do not depend on the number of worker processes.
+
+This module must not import torch: the expert path of `sli-eval` runs without it.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from sli.runtime.interaction import Interaction, parse_interaction
+from sli.sim.expert import ExpertConfig, ExpertPlanner
+from sli.sim.metrics import EpisodeMeter, EpisodeRecord, aggregate
+from sli.sim.params import SimParams
+from sli.sim.scenarios import make_world
+from sli.sim.trace import EpisodeTrace
+from sli.sim.world import World
+
+Planner = Callable[[World], tuple[float, float, float | None]]
+BEEP_THRESHOLD = 0.5  # the sli interaction beeps when the model's probability reaches this
+
+
+class ExpertPolicy:
+    """The expert as a planner callable (picklable, so worker processes can build one)."""
+
+    def __init__(self, config: ExpertConfig | None = None):
+        self.expert = ExpertPlanner(config)
+
+    def __call__(self, world: World) -> tuple[float, float, None]:
+        v, omega = self.expert.act(world)
+        return v, omega, None
+
+
+def decide_beep(interaction: Interaction, world: World, beep_prob: float | None) -> bool:
+    """Whether the robot beeps this step under `interaction`."""
+    if interaction.kind == "none":
+        return False
+    if interaction.kind == "sli":
+        if beep_prob is None:
+            raise ValueError("the sli interaction needs a planner that outputs a beep probability")
+        return beep_prob >= BEEP_THRESHOLD
+    _, _, positions, velocities = world.tracks()
+    return interaction.rule_beep(positions - world.odom[:2], velocities)
+
+
+def run_world(
+    world: World,
+    planner: Planner,
+    interaction: Interaction | str,
+    trace: EpisodeTrace | None = None,
+) -> EpisodeRecord:
+    """Drive `world` with `planner` until its episode ends; optionally record a trace."""
+    if isinstance(interaction, str):
+        interaction = parse_interaction(interaction)
+    meter = EpisodeMeter(world)
+    while not world.done:
+        v, omega, beep_prob = planner(world)
+        beep = decide_beep(interaction, world, beep_prob)
+        world.step(v, omega, beep)
+        meter.after_step(world, beep)
+        if trace is not None:
+            trace.record(world, beep)
+    return meter.record(world)
+
+
+def run_episode(
+    scenario_name: str,
+    seed: int,
+    params: SimParams,
+    planner: Planner,
+    interaction: Interaction | str,
+) -> EpisodeRecord:
+    """One full episode of `scenario_name` with `seed`."""
+    return run_world(make_world(scenario_name, seed, params), planner, interaction)
+
+
+def trace_episode(
+    scenario_name: str,
+    seed: int,
+    params: SimParams,
+    planner: Planner,
+    interaction: Interaction | str,
+) -> tuple[EpisodeRecord, EpisodeTrace]:
+    """Like `run_episode`, also returning the step-by-step trace for rendering."""
+    world = make_world(scenario_name, seed, params)
+    trace = EpisodeTrace.start(world)
+    return run_world(world, planner, interaction, trace), trace
+
+
+# ----- many episodes, optionally in worker processes -----
+
+_worker: dict = {}
+
+
+def _init_worker(scenario: str, params: SimParams, make_planner, interaction) -> None:
+    _worker.update(scenario=scenario, params=params, planner=make_planner(), inter=interaction)
+
+
+def _run_seed(seed: int) -> EpisodeRecord:
+    w = _worker
+    return run_episode(w["scenario"], seed, w["params"], w["planner"], w["inter"])
+
+
+def evaluate(
+    scenario_name: str,
+    episodes: int,
+    base_seed: int,
+    params: SimParams,
+    make_planner: Callable[[], Planner],
+    interaction: Interaction | str,
+    workers: int = 1,
+) -> Iterator[EpisodeRecord]:
+    """Records of episodes `base_seed + i`, i < `episodes`, in order. `make_planner` builds one
+    planner per process (it must be picklable for `workers` > 1)."""
+    if isinstance(interaction, str):
+        interaction = parse_interaction(interaction)
+    seeds = range(base_seed, base_seed + episodes)
+    init = (scenario_name, params, make_planner, interaction)
+    if workers <= 1:
+        _init_worker(*init)
+        yield from map(_run_seed, seeds)
+        return
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    chunk = max(1, min(16, episodes // (4 * workers)))
+    with context.Pool(workers, initializer=_init_worker, initargs=init) as pool:
+        yield from pool.imap(_run_seed, seeds, chunksize=chunk)
+
+
+def results_json(records: list[EpisodeRecord], config: dict) -> dict:
+    """The `sli-eval --json` document: aggregate, one record per episode, and the set-up."""
+    return {
+        "aggregate": aggregate(records),
+        "episodes": [{"index": i, **r.to_json()} for i, r in enumerate(records)],
+        "config": config,
+    }
+
+
+def write_json(path: str | os.PathLike, document: dict) -> None:
+    """Write `document` as JSON through a temporary file, so a failure leaves no partial file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ValueError(f"cannot write {path}: {exc.strerror}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
