@@ -131,7 +131,7 @@ class ScanRecord:
 
     sensor_ms: int  # 24-bit timestamp in the reply
     step0_ns: int  # host time the scan started (step 0)
-    sent_ns: int  # host time its last byte was written
+    sent_ns: int  # host time the reply was handed to the pty
     values: np.ndarray  # integer values sent
 
 
