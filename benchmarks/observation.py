@@ -75,13 +75,16 @@ def room_scan(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return ranges.astype(np.float32), angles
 
 
-def timings_us(fn, ticks: int) -> np.ndarray:
-    out = np.empty(ticks)
+def timings_us(fn, ticks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-clock and on-CPU time per call, µs. On a loaded machine the two differ by the time
+    the process was descheduled; the CPU figure is the cost of the work itself."""
+    wall, cpu = np.empty(ticks), np.empty(ticks)
     for i in range(ticks):
-        start = time.perf_counter_ns()
+        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
         fn()
-        out[i] = (time.perf_counter_ns() - start) / 1e3
-    return out
+        cpu[i] = (time.thread_time_ns() - start_cpu) / 1e3
+        wall[i] = (time.perf_counter_ns() - start) / 1e3
+    return wall, cpu
 
 
 def main() -> None:
@@ -108,26 +111,30 @@ def main() -> None:
         ray_march_sensor_map(ranges, angles, **scan_args)
 
     build()  # warm-up
-    full = timings_us(build, args.ticks)
-    sensor = timings_us(sensor_only, args.ticks)
-    ref = timings_us(reference, args.reference_ticks)
-    diff = int(
-        np.count_nonzero(
-            builder.sensor_map[0, 0] != ray_march_sensor_map(ranges, angles, **scan_args)
-        )
-    )
+    full, full_cpu = timings_us(build, args.ticks)
+    sensor, sensor_cpu = timings_us(sensor_only, args.ticks)
+    ref, ref_cpu = timings_us(reference, args.reference_ticks)
+    reference_map = ray_march_sensor_map(ranges, angles, **scan_args)
+    diff = int(np.count_nonzero(builder.sensor_map[0, 0] != reference_map))
 
-    def line(name: str, t: np.ndarray) -> str:
-        return f"{name:<34} median {np.median(t):9.1f} us   p99 {np.percentile(t, 99):9.1f} us"
+    def line(name: str, wall: np.ndarray, cpu: np.ndarray) -> str:
+        return (
+            f"{name:<32} wall median {np.median(wall):8.1f} us  p99 {np.percentile(wall, 99):8.1f}"
+            f" us | cpu median {np.median(cpu):8.1f} us  p99 {np.percentile(cpu, 99):8.1f} us"
+        )
 
     print(f"scan: {len(angles)} beams over 270 deg, 10 pedestrians, {args.ticks} ticks")
-    print(line("build() sensor+ped+goal", full))
-    print(line("build() without pedestrians", sensor))
-    print(line("per-beam ray march (sensor map)", ref))
+    print(line("build() sensor+ped+goal", full, full_cpu))
+    print(line("build() without pedestrians", sensor, sensor_cpu))
+    print(line("per-beam ray march (sensor map)", ref, ref_cpu))
     print(f"cells that differ from the ray march: {diff} of {builder.sensor_map.size}")
     ratio = np.median(ref) / np.median(sensor)
     median_ms, p99_ms = np.median(full) / 1e3, np.percentile(full, 99) / 1e3
-    print(f"build_median_ms={median_ms:.4f} build_p99_ms={p99_ms:.4f} ray_march_ratio={ratio:.1f}")
+    cpu_p99_ms = np.percentile(full_cpu, 99) / 1e3
+    print(
+        f"build_median_ms={median_ms:.4f} build_p99_ms={p99_ms:.4f}"
+        f" build_cpu_p99_ms={cpu_p99_ms:.4f} ray_march_ratio={ratio:.1f}"
+    )
 
 
 if __name__ == "__main__":

@@ -108,7 +108,10 @@ class ObservationBuilder:
         offsets = np.arange(-reach, reach + 1)
         window = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=0).reshape(2, -1)
         self._window = window.astype(np.float64)[None, :, :]  # [1, 2 (row, col), K]
+        # (row, col) -> flat index on the padded canvas, for window offsets and own cells
         self._window_flat = (window[0] * padded + window[1])[None, :]  # [1, K]
+        self._padded_strides = np.array([padded, 1.0])
+        self._padded_origin = self._pad * (padded + 1)
         self._ped_padded = np.zeros((3, padded, padded), np.float32)
         self._ped_padded_flat = self._ped_padded.reshape(3, -1)
         self._ped_interior = self._ped_padded[:, self._pad : -self._pad, self._pad : -self._pad]
@@ -300,17 +303,18 @@ class ObservationBuilder:
         x, y, yaw = pose
         c, s = math.cos(yaw), math.sin(yaw)
         to_robot = np.array([[c, -s], [s, c]])  # row vectors @ to_robot = rotation by −yaw
-        rel = (positions - (x, y)) @ to_robot
         vel = (
-            np.zeros_like(rel)
+            np.zeros_like(positions)
             if velocities is None
             else np.asarray(velocities, np.float64).reshape(-1, 2) @ to_robot
         )
-        spec, pad = self.spec, self._pad
-        res = spec.resolution
-        # Position in cell units (row, col) from the map corner; far or non-finite tracks are
-        # clamped to where their disks can only touch the padding.
-        cell_pos = (spec.half_extent - rel) / res
+        spec = self.spec
+        res, half = spec.resolution, spec.half_extent
+        # Position in cell units (row, col) from the map corner, (half − R(−yaw)(p − t)) / res,
+        # as one affine map; far or non-finite tracks are clamped to where their disks can only
+        # touch the padding.
+        cell_pos = positions @ (to_robot * (-1.0 / res))
+        cell_pos += ((half + c * x + s * y) / res, (half - s * x + c * y) / res)
         lo, hi = self._clamp
         np.fmax(np.fmin(cell_pos, hi, out=cell_pos), lo, out=cell_pos)  # NaN -> hi
         own_cell = np.floor(cell_pos)
@@ -318,9 +322,8 @@ class ObservationBuilder:
         offset = (cell_pos - own_cell - 0.5)[:, :, None] - self._window
         d2 = np.square(offset, out=offset).sum(axis=1)
         inside = d2 <= (spec.pedestrian_radius / res) ** 2
-        padded_size = self._ped_padded.shape[1]
-        base = (own_cell[:, 0] + pad) * padded_size + own_cell[:, 1] + pad
-        cells = (base.astype(np.intp)[:, None] + self._window_flat)[inside]
+        base = (own_cell @ self._padded_strides).astype(np.intp) + self._padded_origin
+        cells = (base[:, None] + self._window_flat)[inside]
         owner = np.nonzero(inside)[0]
         # A cell inside several disks takes the velocity of the nearest pedestrian (ties: the
         # first track), whatever the order of the tracks.
@@ -332,7 +335,7 @@ class ObservationBuilder:
         flat = self._ped_padded_flat
         flat.fill(0.0)
         flat[0, cells] = 1.0
-        flat[1, cells] = vel[owner, 0]
+        flat[1, cells] = vel[owner, 0]  # two plain assignments: faster than one 2-D one
         flat[2, cells] = vel[owner, 1]
         np.copyto(self.ped_map[0], self._ped_interior)
 
