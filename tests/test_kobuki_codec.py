@@ -248,3 +248,33 @@ def test_odometry_rebaseline_keeps_pose():
     assert (after.x, after.y, after.yaw) == pytest.approx((before.x, before.y, before.yaw))
     moved = odo.update(7 + ticks, 9 + ticks, 4, gyro_angle=-2.0)
     assert moved.x - after.x == pytest.approx(0.2 * math.cos(0.4), abs=1e-4)
+
+
+def test_odometry_resume_keeps_the_motion_made_while_away():
+    odo = KobukiOdometry()
+    odo.update(100, 100, 0, gyro_angle=0.0, device_ms=1000)
+    odo.resume()  # link lost for 2 s; the base drove 0.5 m meanwhile
+    ticks = round(0.5 / METRES_PER_TICK)
+    o = odo.update(100 + ticks, 100 + ticks, 2 * 10**9, gyro_angle=0.0, device_ms=3000)
+    assert o.x == pytest.approx(0.5, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "left,device_ms",
+    [
+        (round(0.5 / METRES_PER_TICK), 120),  # the millisecond clock restarted
+        (round(1.8 / METRES_PER_TICK), 3000),  # 1.8 m in 2 s: faster than the wheels go
+    ],
+)
+def test_odometry_resume_detects_a_power_cycled_base(left, device_ms):
+    odo = KobukiOdometry()
+    odo.update(100, 100, 0, gyro_angle=0.0, device_ms=1000)
+    odo.update(100, 100, 10**6, gyro_angle=0.0, device_ms=1001)
+    odo.resume()
+    o = odo.update(left, 0, 2 * 10**9, gyro_angle=0.7, device_ms=device_ms)
+    assert (o.x, o.y, o.yaw) == (0.0, 0.0, 0.0)  # new baseline, same pose
+    ticks = round(0.1 / METRES_PER_TICK)
+    o = odo.update(
+        left + ticks, ticks, 2 * 10**9 + 10**8, gyro_angle=0.7, device_ms=device_ms + 100
+    )
+    assert o.x == pytest.approx(0.1, abs=1e-4) and o.yaw == pytest.approx(0.0)

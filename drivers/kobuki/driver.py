@@ -148,9 +148,7 @@ class KobukiDriver:
         self._safety = SafetyInputs()
         self._last_frame_ns: int | None = None
         self._frames = 0
-        self._rate = 0.0
-        self._rate_start = 0.0
-        self._rate_count = 0
+        self._recent: deque[float] = deque()  # arrival times of the last second's frames
         self._connects = 0
         self._commands_sent = 0
         self._sent: BaseControl | None = None
@@ -226,7 +224,7 @@ class KobukiDriver:
                 connected=self._connected,
                 detail=self._detail,
                 frames=self._frames,
-                frames_per_s=self._rate if self._connected else 0.0,
+                frames_per_s=self._frame_rate() if self._connected else 0.0,
                 feedback_age_s=age,
                 errors=self._parser.counters.as_dict(),
                 connects=self._connects,
@@ -414,14 +412,18 @@ class KobukiDriver:
                     )
                 )
                 return
-            if hs.hardware and hs.firmware and hs.unique_id:
-                self._on_connected(DeviceInfo(hs.hardware, hs.firmware, hs.unique_id))
+            if not (hs.hardware and hs.firmware and hs.unique_id):
+                return
+            self._on_connected(DeviceInfo(hs.hardware, hs.firmware, hs.unique_id))
         basic = fb.basic_sensor
         with self._lock:
             self._feedback = fb
             self._last_frame_ns = fb.stamp_ns
             self._frames += 1
-            self._count_rate()
+            now = time.monotonic()
+            self._recent.append(now)
+            while now - self._recent[0] > 1.0:
+                self._recent.popleft()
             if basic is not None:
                 gyro = fb.inertial.angle_rad if fb.inertial is not None else None
                 self._odom = self._odometry.update(
@@ -435,12 +437,11 @@ class KobukiDriver:
                     stamp_ns=fb.stamp_ns,
                 )
 
-    def _count_rate(self) -> None:
-        now = time.monotonic()
-        self._rate_count += 1
-        if now - self._rate_start >= 1.0:
-            self._rate = self._rate_count / (now - self._rate_start)
-            self._rate_start, self._rate_count = now, 0
+    def _frame_rate(self) -> float:
+        recent = self._recent
+        if len(recent) < 2:
+            return 0.0
+        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
 
     def _on_connected(self, info: DeviceInfo) -> None:
         self._handshake = None
@@ -448,13 +449,16 @@ class KobukiDriver:
         self._outbox.clear()
         self._sent = None
         self._next_send = 0.0
-        self._odometry.rebaseline()
+        if self._info is not None and self._info.unique_id == info.unique_id:
+            self._odometry.resume()  # the same base: its counters ran on meanwhile
+        else:
+            self._odometry.rebaseline()
         with self._lock:
             self._info = info
             self._connected = True
             self._detail = f"connected: {info}"
             self._connects += 1
-            self._rate_start, self._rate_count, self._rate = time.monotonic(), 0, 0.0
+            self._recent.clear()
         log.info("Kobuki on %s: %s", self.port, info)
         self._first_outcome.set()
 

@@ -119,6 +119,7 @@ class KobukiEmulator:
         self._ticks = [float(encoders[0]), float(encoders[1])]
         self.x = self.y = self.yaw = 0.0
         self._omega = 0.0
+        self._gyro_zero = 0.0  # the heading the gyro reports as 0 (the heading at power-on)
         self._clock_ms = 0.0
         self._gyro_frame = 0
         self.base_control = BaseControl(0, 0)
@@ -215,6 +216,14 @@ class KobukiEmulator:
         """The current pty slave (changes on every replug)."""
         return self._slave_name
 
+    def power_cycle(self) -> None:
+        """Switch the base off and on: it stops, and its counters and gyro start again from 0."""
+        with self._lock:
+            self.base_control = BaseControl(0, 0)
+            self._ticks = [0.0, 0.0]
+            self._gyro_zero = self.yaw
+            self._clock_ms = 0.0
+
     @property
     def plugged(self) -> bool:
         return self._master is not None
@@ -273,7 +282,7 @@ class KobukiEmulator:
                 done.set()
             master = self._master
             watch = [self._wake_r] if master is None else [self._wake_r, master]
-            timeout = self.period_s if master is None else max(0.0, next_tick - time.monotonic())
+            timeout = max(0.0, next_tick - time.monotonic())
             ready, _, _ = select.select(watch, [], [], timeout)
             if self._wake_r in ready:
                 with contextlib.suppress(BlockingIOError):
@@ -286,13 +295,12 @@ class KobukiEmulator:
                 if data:
                     self._on_bytes(data)
                 now = time.monotonic()
-                if self._master is None:
-                    next_tick = last = now  # unplugged: time stands still for the device
-                elif now >= next_tick:
+                if now >= next_tick:
+                    # an unplugged or stalled base goes on driving with its last command
                     self._advance(now - last)
                     last = now
                     next_tick = max(next_tick + self.period_s, now)
-                    if now >= self._stalled_until:
+                    if self._master is not None and now >= self._stalled_until:
                         self._send_feedback()
 
     def _on_bytes(self, data: bytes) -> None:
@@ -363,13 +371,17 @@ class KobukiEmulator:
                 overcurrent=0,
             ),
             docking_ir=DockingIR(0, 0, 0),
-            inertial=Inertial(round(math.degrees(self.yaw) * 100.0), rate_cdeg),
+            inertial=Inertial(round(math.degrees(self._gyro_angle()) * 100.0), rate_cdeg),
             cliff_adc=CliffAdc(*(300 if inp.cliff & bit else 1700 for bit in (1, 2, 4))),
             current=Current(0, 0),
             raw_gyro=RawGyro(self._gyro_frame, ((0, 0, gyro_z), (0, 0, gyro_z))),
             gp_input=GpInput(0, (4095, 4095, 4095, 4095), (0, 0, 0)),
             **fields,  # type: ignore[arg-type]
         )
+
+    def _gyro_angle(self) -> float:
+        a = self.yaw - self._gyro_zero
+        return math.atan2(math.sin(a), math.cos(a))
 
     def _send_feedback(self) -> None:
         frame = self._feedback().encode()

@@ -7,6 +7,8 @@ import math
 from sli.drivers.base import Odometry
 from sli.drivers.kobuki.codec import METRES_PER_TICK, WHEELBASE_M
 
+MAX_WHEEL_SPEED = 0.7  # m/s, hardware maximum
+
 
 def tick_delta(current: int, last: int) -> int:
     """Signed 16-bit difference of two wrapping encoder counts."""
@@ -22,9 +24,13 @@ class KobukiOdometry:
     """Integrates (left, right, gyro) samples into a pose in the odometry frame (REP-103).
 
     The first sample is the baseline. With a gyro angle, yaw = angle − angle at start (the
-    reference driver's choice: the wheels slip, the gyro does not). `rebaseline()` forgets the
-    last sample but keeps the pose, so a base that reconnects (counters reset) does not jump.
-    Velocities use the base's own millisecond clock where given: host stamps jitter.
+    reference driver's choice: the wheels slip, the gyro does not). Velocities use the base's
+    own millisecond clock where given: host stamps jitter.
+
+    After a lost link: `resume()` for the same base, whose counters and gyro ran on while the
+    host was away (the motion in between is kept, unless the next sample shows the base was
+    switched off and on: its millisecond clock restarted, or a wheel moved further than it can);
+    `rebaseline()` for another base. Either way the pose goes on instead of jumping.
     """
 
     def __init__(
@@ -37,12 +43,29 @@ class KobukiOdometry:
         self._last_ms: int | None = None
         self._last_ns = 0
         self._gyro_offset: float | None = None
+        self._resuming = False
         self.latest: Odometry | None = None
 
     def rebaseline(self) -> None:
         self._last = None
         self._last_ms = None
         self._gyro_offset = None
+        self._resuming = False
+
+    def resume(self) -> None:
+        self._resuming = True
+
+    def _continues(self, left: int, right: int, stamp_ns: int, device_ms: int | None) -> bool:
+        """Does the sample after a gap continue the last one? (the base was not reset)"""
+        assert self._last is not None
+        gap = (stamp_ns - self._last_ns) * 1e-9
+        ticks = max(abs(tick_delta(left, self._last[0])), abs(tick_delta(right, self._last[1])))
+        if ticks * self._k > MAX_WHEEL_SPEED * gap + 0.05:
+            return False
+        if device_ms is not None and self._last_ms is not None and gap < 30.0:
+            elapsed = ((device_ms - self._last_ms) & 0xFFFF) / 1000.0
+            return abs(elapsed - gap) <= 0.1 + 0.05 * gap
+        return True
 
     def update(
         self,
@@ -53,6 +76,10 @@ class KobukiOdometry:
         device_ms: int | None = None,
     ) -> Odometry:
         """Add one sample (raw u16 encoder counts, gyro angle in rad) and return the pose."""
+        if self._resuming and self._last is not None:
+            self._resuming = False
+            if not self._continues(left, right, stamp_ns, device_ms):
+                self.rebaseline()
         if self._last is None:
             self._last = (left, right)
             self._last_ms, self._last_ns = device_ms, stamp_ns
