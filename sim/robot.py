@@ -54,8 +54,10 @@ def integrate(
             y -= v / w * (math.cos(yaw_next) - math.cos(yaw))
             yaw = yaw_next
         out[k] = (x, y, yaw, v, w)
-    state[:] = out[-1] if steps else state
-    state[2] = wrap_angle(state[2])
+    if steps:
+        state[:] = out[-1]
+    if not -math.pi <= state[2] < math.pi:  # wrapping an in-range angle could round it
+        state[2] = wrap_angle(state[2])
     return out
 
 

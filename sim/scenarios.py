@@ -50,6 +50,44 @@ def make_world(scenario: str, seed: int, params: SimParams | None = None) -> Wor
     )
 
 
+def custom_world(
+    robot_pose,
+    goal,
+    ped_pos=(),
+    ped_goals=None,
+    ped_speeds=None,
+    obstacles: Obstacles | None = None,
+    params: SimParams | None = None,
+    seed: int = 0,
+) -> World:
+    """A hand-made situation (tests, labelling): the robot at `robot_pose` (x, y, yaw) heading
+    for `goal` (x, y[, yaw]), pedestrians at `ped_pos` walking to `ped_goals` (default: stay)
+    at `ped_speeds` (default: the fastest preferred speed) and stopping there."""
+    params = (params or SimParams()).validate()
+    ped_pos = np.asarray(ped_pos, dtype=np.float64).reshape(-1, 2)
+    n = len(ped_pos)
+    ped_goals = ped_pos if ped_goals is None else np.asarray(ped_goals, dtype=np.float64)
+    speeds = np.full(n, params.ped_pref_speed_max) if ped_speeds is None else ped_speeds
+    goal = np.asarray(goal, dtype=np.float64)
+    if len(goal) == 2:
+        goal = np.append(goal, math.atan2(goal[1] - robot_pose[1], goal[0] - robot_pose[0]))
+    setup = ScenarioSetup(
+        name="custom",
+        robot_pose=np.asarray(robot_pose, dtype=np.float64),
+        goal=goal,
+        obstacles=obstacles or Obstacles(),
+        ped_ids=np.arange(n),
+        ped_pos=ped_pos,
+        ped_goals=ped_goals.reshape(n, 2),
+        ped_speeds=np.asarray(speeds, dtype=np.float64).reshape(n),
+        arrival=None,
+    )
+    world_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
+    return World(
+        params, setup, seed, np.random.default_rng(world_seq), np.random.default_rng(sensor_seq)
+    )
+
+
 def _sample(rng: np.random.Generator, what: str, accept, draw) -> np.ndarray:
     for _ in range(_TRIES):
         candidate = draw()

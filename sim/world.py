@@ -85,6 +85,9 @@ _STATE = [
     "ped_active",
     "ped_heading",
     "ped_walked",
+    "ped_base",
+    "walked_base",
+    "decided_at",
     "beep_until",
     "next_decision",
     "outcome",
@@ -148,6 +151,7 @@ class World:
         if self._replay is not None:
             self._sample_replay()
         self.history.push(0.0, self.ped_pos, self.ped_vel, self.ped_active)
+        self._mark_decision()
 
     # ----- time and commands -----
 
@@ -221,6 +225,14 @@ class World:
             walking, np.arctan2(self.ped_vel[:, 1], self.ped_vel[:, 0]), self.ped_heading
         )
         self.history.push(self.time, self.ped_pos, self.ped_vel, self.ped_active)
+        self._mark_decision()
+
+    def _mark_decision(self) -> None:
+        """Pedestrians walk from here at constant velocity until the next decision; positions
+        are computed from this base so that splitting time differently gives the same bits."""
+        self.ped_base = self.ped_pos.copy()
+        self.walked_base = self.ped_walked.copy()
+        self.decided_at = self.t
 
     def _sample_replay(self) -> None:
         """Replayed pedestrians: where the file puts them now, and the velocity that takes them
@@ -251,19 +263,20 @@ class World:
         p = self.params
         dt = p.fine_step
         traj = integrate(self.robot, (float(self.command[0]), float(self.command[1])), m, p)
-        elapsed = dt * np.arange(1, m + 1)
+        since = self.t - self.decided_at
+        elapsed = dt * np.arange(since + 1, since + m + 1)  # since the last decision
         ped_d = np.full(m, np.inf)
         n_active = 0
         if len(self.ped_ids):
             act = self.ped_active
             n_active = int(act.sum())
-            path = self.ped_pos[act][None] + self.ped_vel[act][None] * elapsed[:, None, None]
+            path = self.ped_base[act][None] + self.ped_vel[act][None] * elapsed[:, None, None]
             if n_active:
                 dist = norm(path[..., 0] - traj[:, 0, None], path[..., 1] - traj[:, 1, None])
                 ped_d = dist.min(axis=1)
                 self.ped_pos[act] = path[-1]
             speed = norm(self.ped_vel[:, 0], self.ped_vel[:, 1])
-            self.ped_walked += np.where(act, speed * m * dt, 0.0)
+            self.ped_walked = np.where(act, self.walked_base + speed * elapsed[-1], self.ped_walked)
         obs_clear = self.obstacles.clearance(traj[:, :2])
         goal_d = norm(traj[:, 0] - self.goal[0], traj[:, 1] - self.goal[1])
         hit_ped = ped_d < p.robot_radius + p.ped_radius
