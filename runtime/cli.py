@@ -1,0 +1,275 @@
+"""`sli-runtime`: run the navigation policy on a robot (the built-in simulator by default).
+
+Exit codes: 0 after a normal end or SIGINT/SIGTERM (zero velocity sent first), 2 for bad
+arguments, a refused model, goal or zenoh configuration, or a robot that cannot start, 1 when
+the loop fails while running (the robot is stopped before the error is reported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import signal
+import sys
+from contextlib import ExitStack
+from dataclasses import asdict
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from sli.drivers.base import Robot, RobotError
+from sli.runtime.arbiter import BeepArbiter
+from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
+from sli.runtime.interaction import parse_interaction
+from sli.runtime.loop import Loop, LoopConfig, LoopReport
+from sli.runtime.policy import Policy, PolicyError
+from sli.runtime.realtime import make_realtime
+from sli.runtime.safety import SafetyConfig, SafetySupervisor
+from sli.runtime.sdnotify import SdNotifier
+from sli.runtime.timing import RealClock, VirtualClock
+from sli.runtime.zenoh_session import (
+    ZenohConfigError,
+    add_zenoh_arguments,
+    open_session,
+    options_from_args,
+)
+
+ROBOTS = ("sim", "kobuki", "replay")
+SCENARIOS = ("random", "circular")
+
+
+class UsageError(Exception):
+    """Bad input that ends the program with one line and exit code 2."""
+
+
+def bundled_model() -> Path:
+    return Path(str(resources.files("sli.runtime") / "models" / "default.onnx"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sli-runtime",
+        description="Run the SLI navigation policy (ONNX) in a fixed-rate loop on a robot: "
+        "observation, policy, beep arbiter, safety supervisor, zenoh telemetry.",
+    )
+    p.add_argument("--robot", choices=ROBOTS, default="sim", help="which robot (default: sim)")
+    p.add_argument(
+        "--model", type=Path, help="ONNX policy exported by sli-export (default: bundled model)"
+    )
+    p.add_argument("--rate", type=float, default=60.0, help="loop rate in Hz (default: 60)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--realtime", action="store_true", help="SCHED_FIFO and CPU pinning if allowed")
+    p.add_argument("--cpu", type=int, help="CPU to pin the loop to with --realtime (default: last)")
+    p.add_argument("--stats-json", type=Path, metavar="FILE", help="write timing and outcomes")
+    p.add_argument("--quiet", action="store_true", help="no status lines")
+
+    sim = p.add_argument_group("simulator (--robot sim)")
+    sim.add_argument("--scenario", choices=SCENARIOS, default="random")
+    sim.add_argument("--episodes", type=int, metavar="N", help="stop after N episodes")
+    sim.add_argument("--seed", type=int, default=0, help="first episode's seed (then +1 each)")
+    sim.add_argument("--fast", action="store_true", help="simulated time, as fast as possible")
+
+    nav = p.add_argument_group("navigation")
+    nav.add_argument("--goal", metavar="X,Y[,YAW]", help="goal in the odometry frame (m, rad)")
+    nav.add_argument("--accept-goals", action="store_true", help="accept goals on sli/<id>/goal")
+    nav.add_argument("--max-goal-distance", type=float, default=DEFAULT_MAX_DISTANCE, metavar="M")
+    nav.add_argument(
+        "--interaction",
+        default="sli",
+        help="when to beep: sli (the model), fd:D, fdv:D,V or none (default: sli)",
+    )
+    nav.add_argument("--beep-threshold", type=float, default=0.5)
+    nav.add_argument("--beep-hysteresis", type=float, default=0.1)
+    nav.add_argument("--beep-interval", type=float, default=1.0, metavar="S")
+    nav.add_argument(
+        "--pedestrians",
+        choices=("sim", "zenoh", "none"),
+        help="pedestrian tracks: the simulator's, an external tracker on sli/<id>/pedestrians, "
+        "or none (default: sim on the simulator, zenoh on a real robot)",
+    )
+
+    safety = p.add_argument_group("safety")
+    safety.add_argument("--scan-timeout", type=float, default=0.2, metavar="S")
+    safety.add_argument("--odom-timeout", type=float, default=0.1, metavar="S")
+    safety.add_argument("--tracks-timeout", type=float, default=0.5, metavar="S")
+
+    devices = p.add_argument_group("devices (--robot kobuki)")
+    devices.add_argument("--kobuki-port", default="/dev/kobuki", metavar="PATH")
+    devices.add_argument("--hokuyo-port", default="/dev/hokuyo", metavar="PATH")
+
+    tele = p.add_argument_group("telemetry")
+    tele.add_argument("--robot-id", help="zenoh key prefix sli/<id>/ (default: the robot kind)")
+    tele.add_argument("--no-telemetry", action="store_true", help="open no zenoh session")
+    add_zenoh_arguments(p)
+    return p
+
+
+def make_robot(args: argparse.Namespace) -> Robot:
+    if args.robot == "sim":
+        from sli.drivers.sim_robot import SimRobot
+
+        return SimRobot(scenario=args.scenario, seed=args.seed)
+    raise UsageError(f"--robot {args.robot} is not available in this build")
+
+
+def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, SafetyConfig]:
+    if args.rate <= 0 or args.rate > 1000:
+        raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate:g}")
+    if args.fast and args.robot != "sim":
+        raise UsageError("--fast runs simulated time and needs --robot sim")
+    try:
+        interaction = parse_interaction(args.interaction)
+        arbiter = BeepArbiter(
+            args.beep_threshold, args.beep_hysteresis, args.beep_interval, interaction
+        )
+    except ValueError as exc:
+        raise UsageError(f"--interaction: {exc}") from None
+    pedestrians = args.pedestrians or ("sim" if args.robot == "sim" else "zenoh")
+    if pedestrians == "sim" and args.robot != "sim":
+        raise UsageError("--pedestrians sim needs --robot sim")
+    try:
+        safety = SafetyConfig(
+            scan_timeout_s=args.scan_timeout,
+            odometry_timeout_s=args.odom_timeout,
+            tracks_timeout_s=args.tracks_timeout,
+            tracks_required=pedestrians != "none",
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    policy = Policy.load(args.model or bundled_model())
+    config = LoopConfig(
+        rate_hz=args.rate,
+        duration_s=args.duration,
+        episodes=args.episodes,
+        seed=args.seed,
+        pedestrians=pedestrians,
+        max_goal_distance=args.max_goal_distance,
+        print_status=None if args.quiet else _print_status,
+    )
+    return policy, arbiter, config, safety
+
+
+def _print_status(line: str) -> None:
+    print(line, flush=True)
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def summary(report: LoopReport) -> str:
+    lines = [
+        f"ticks {report.ticks} in {report.loop_time_s:.1f} s, overruns {report.overruns}, "
+        f"beeps {report.beeps}",
+        "tick ms: median {median} p99 {p99} max {max}".format(**report.tick_ms)
+        if report.tick_ms
+        else "tick ms: -",
+    ]
+    if report.period_jitter_ms:
+        lines.append(
+            "period jitter ms: median {median} p99 {p99}".format(**report.period_jitter_ms)
+        )
+    if report.episodes:
+        outcomes: dict[str, int] = {}
+        for episode in report.episodes:
+            outcomes[episode.outcome] = outcomes.get(episode.outcome, 0) + 1
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
+        lines.append(f"episodes {len(report.episodes)}: {counts}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except (UsageError, PolicyError, GoalError, ZenohConfigError, RobotError) as exc:
+        print(f"sli-runtime: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    policy, arbiter, config, safety = _load(args)
+    goal = parse_goal(args.goal) if args.goal else None
+    clock = VirtualClock() if args.fast else RealClock()
+    robot_id = args.robot_id or args.robot
+    notifier = SdNotifier.from_env()
+    if config.pedestrians == "none" and not args.quiet:
+        print(
+            "sli-runtime: warning: no pedestrian source, the pedestrian map stays empty",
+            file=sys.stderr,
+        )
+
+    loops: list[Loop] = []  # the status queryable may be asked before the loop exists
+    with ExitStack() as stack:
+        telemetry = None
+        if not args.no_telemetry:
+            from sli.runtime.telemetry import Telemetry
+
+            session = open_session(options_from_args(args))
+            telemetry = stack.enter_context(
+                Telemetry(
+                    session,
+                    robot_id,
+                    accept_goals=args.accept_goals,
+                    status=lambda: _status(loops[0], policy, config) if loops else {},
+                    clock=clock.now_ns,
+                    own_session=True,
+                )
+            )
+        robot = make_robot(args)
+        robot.start()
+        stack.callback(robot.close)
+        loop = Loop(
+            robot,
+            policy,
+            SafetySupervisor(safety),
+            arbiter,
+            clock,
+            config,
+            goal=goal,
+            telemetry=telemetry,
+            notifier=notifier,
+        )
+        loops.append(loop)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: loop.request_stop())
+        if args.realtime:
+            note = make_realtime(args.cpu)
+            if note:
+                print(f"sli-runtime: warning: {note}", file=sys.stderr)
+        gc.collect()
+        gc.freeze()  # start-up objects never need scanning again: shorter collector pauses
+        try:
+            report = loop.run()
+        except Exception as exc:
+            robot.set_velocity(0.0, 0.0)  # stop first, then report
+            notifier.stopping()
+            print(f"sli-runtime: loop failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+        notifier.stopping()
+        robot.set_velocity(0.0, 0.0)
+    if not args.quiet:
+        print(summary(report))
+    if args.stats_json:
+        _write_json(args.stats_json, asdict(report))
+    return 0
+
+
+def _status(loop: Loop, policy: Policy, config: LoopConfig) -> dict[str, Any]:
+    """The runtime's part of the `sli/<id>/status` reply (called on a zenoh thread)."""
+    return {
+        "model": policy.metadata,
+        "safety": loop.supervisor.state(),
+        "pedestrians": config.pedestrians,
+        "interaction": loop.arbiter.interaction.label(),
+        "goal": None if loop.goal is None else list(loop.goal),
+        "ticks": loop.report.ticks,
+    }
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,399 @@
+"""The fixed-rate control loop: read → observe → infer → arbitrate → act → publish.
+
+One tick per period on absolute deadlines. A tick that overruns its deadline is counted and the
+loop skips ahead to the next deadline still in the future (no burst of catch-up ticks). Every
+command the robot receives comes out of the safety supervisor; the supervisor sees every tick.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from sli.drivers.base import Odometry, Robot, Scan, Tracks
+from sli.runtime.arbiter import BeepArbiter
+from sli.runtime.goal import Goal, GoalError, check_goal, goal_reached
+from sli.runtime.observation import ObservationBuilder
+from sli.runtime.policy import Policy
+from sli.runtime.safety import SafeCommand, SafetySupervisor
+from sli.runtime.sdnotify import SdNotifier
+from sli.runtime.timing import LatencyHistogram, SampleRing
+
+STAGES = ("read", "observe", "infer", "arbitrate", "act", "publish")
+
+
+class Clock(Protocol):
+    virtual: bool
+
+    def now_ns(self) -> int: ...
+
+    def sleep_until(self, deadline_ns: int) -> None: ...
+
+
+class Telemetry(Protocol):
+    """What the loop uses of `sli.runtime.telemetry.Telemetry` (None: telemetry off)."""
+
+    def publish_state(self, now_ns: int, **fields: Any) -> bool: ...
+    def publish_scan(self, now_ns: int, scan: Scan | None) -> bool: ...
+    def publish_maps(self, now_ns: int, sensor_map, ped_map, resolution: float) -> bool: ...
+    def publish_stats(self, now_ns: int, stats: Callable[[], dict]) -> bool: ...
+    def event(self, kind: str, now_ns: int | None = None, **details: Any) -> bool: ...
+    def take_goal(self) -> Goal | None: ...
+    def estop(self) -> tuple[bool, str]: ...
+    def latest_tracks(self) -> Tracks | None: ...
+
+
+class Episodes(Protocol):
+    """A robot that runs scored episodes with their own goals (the simulator)."""
+
+    def episode_goal(self) -> tuple[float, float, float | None]: ...
+    def episode_outcome(self) -> str | None: ...
+    def reset(self, seed: int) -> None: ...
+
+
+@dataclass
+class LoopConfig:
+    rate_hz: float = 60.0
+    duration_s: float | None = None  # stop after this much loop time
+    episodes: int | None = None  # stop after this many finished episodes (simulator)
+    seed: int = 0  # first episode's seed; episode i uses seed + i
+    pedestrians: str = "sim"  # where tracks come from: sim (the robot), zenoh, none
+    max_goal_distance: float = 20.0
+    print_status: Callable[[str], None] | None = None  # gets a one-line status each second
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    outcome: str
+    time_s: float
+    beeps: int
+
+
+@dataclass
+class LoopReport:
+    """What `Loop.run()` returns and `--stats-json` writes."""
+
+    ticks: int = 0
+    overruns: int = 0
+    beeps: int = 0
+    loop_time_s: float = 0.0
+    stages: dict[str, dict[str, float]] = field(default_factory=dict)
+    tick_ms: dict[str, float] = field(default_factory=dict)
+    period_jitter_ms: dict[str, float] = field(default_factory=dict)
+    episodes: list[EpisodeResult] = field(default_factory=list)
+    stop_reasons: dict[str, int] = field(default_factory=dict)
+    peak_rss_mb: float = 0.0
+    torch_imported: bool = False  # must stay False: the robot runs without torch
+
+
+class Loop:
+    def __init__(
+        self,
+        robot: Robot,
+        policy: Policy,
+        supervisor: SafetySupervisor,
+        arbiter: BeepArbiter,
+        clock: Clock,
+        config: LoopConfig,
+        *,
+        goal: Goal | None = None,
+        telemetry: Telemetry | None = None,
+        notifier: SdNotifier | None = None,
+    ) -> None:
+        self.robot = robot
+        self.policy = policy
+        self.supervisor = supervisor
+        self.arbiter = arbiter
+        self.clock = clock
+        self.config = config
+        self.telemetry = telemetry
+        self.notifier = notifier or SdNotifier(None)
+        self.builder = ObservationBuilder(policy.spec)
+        self.period_ns = round(1e9 / config.rate_hz)
+        self.goal = goal
+        self.episodes: Episodes | None = robot if hasattr(robot, "episode_outcome") else None
+        self.stage_hist = {name: LatencyHistogram() for name in STAGES}
+        self.window_hist = {name: LatencyHistogram() for name in (*STAGES, "tick")}
+        self.tick_hist = LatencyHistogram()
+        self.tick_ring = SampleRing()
+        self.period_ring = SampleRing()
+        self.report = LoopReport()
+        self.command: SafeCommand = SafeCommand(0.0, 0.0, True, ("starting",))
+        self.beep_prob = 0.0
+        self._stop_requested = False
+        self._episode_seed = config.seed
+        self._episode_start_ns = 0
+        self._episode_beeps = 0
+        self._last_tick_start: int | None = None
+        self._last_status_ns = 0
+        self._stop_counts: dict[str, int] = {}
+
+    # -- control --------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """Ask the loop to finish after the current tick (signal handlers call this)."""
+        self._stop_requested = True
+
+    def run(self) -> LoopReport:
+        clock = self.clock
+        start = clock.now_ns()
+        if self.episodes is not None:
+            self._start_episode(start)
+        deadline = start
+        self.notifier.ready("loop running")
+        while not self._stop_requested and not self._finished(start, deadline):
+            self._tick(deadline)
+            deadline += self.period_ns
+            now = clock.now_ns()
+            if now > deadline:  # overrun: skip the deadlines already past, no catch-up burst
+                missed = (now - deadline) // self.period_ns + 1
+                self.report.overruns += missed
+                deadline += missed * self.period_ns
+            self.notifier.watchdog()
+            clock.sleep_until(deadline)
+        self.report.loop_time_s = (clock.now_ns() - start) / 1e9
+        return self._final_report()
+
+    def _finished(self, start_ns: int, now_ns: int) -> bool:
+        cfg = self.config
+        if cfg.duration_s is not None and now_ns - start_ns >= cfg.duration_s * 1e9:
+            return True
+        return cfg.episodes is not None and len(self.report.episodes) >= cfg.episodes
+
+    # -- one tick -------------------------------------------------------------------------
+
+    def _tick(self, now: int) -> None:
+        perf = time.perf_counter_ns
+        t0 = perf()
+        if self._last_tick_start is not None and not self.clock.virtual:
+            self.period_ring.add((t0 - self._last_tick_start) / 1e6)
+        self._last_tick_start = t0
+
+        robot = self.robot
+        robot.poll(now)
+        scan, odom, safety, devices = (
+            robot.scan(),
+            robot.odometry(),
+            robot.safety(),
+            robot.devices(),
+        )
+        tracks = self._tracks()
+        self._take_inputs(now, odom)
+        t1 = perf()
+
+        obs = self.builder.build_from(scan, odom, tracks, self.goal)
+        t2 = perf()
+
+        v, omega, self.beep_prob = self.policy.run(obs)
+        t3 = perf()
+
+        rel_pos, vel = _relative_tracks(tracks, odom)
+        beep = self.arbiter.update(now, self.beep_prob, rel_pos, vel)
+        t4 = perf()
+
+        reached = (
+            self.goal is not None
+            and odom is not None
+            and goal_reached(self.goal, (odom.x, odom.y, odom.yaw))
+        )
+        cmd = self.supervisor.update(
+            now,
+            v,
+            omega,
+            scan=scan,
+            odometry=odom,
+            tracks=tracks,
+            safety=safety,
+            devices=devices,
+            goal_reached=reached,
+            has_goal=self.goal is not None,
+        )
+        robot.set_velocity(cmd.v, cmd.omega)
+        if beep:
+            robot.beep()
+            self.report.beeps += 1
+            self._episode_beeps += 1
+        self.command = cmd
+        for reason in cmd.reasons:
+            self._stop_counts[reason] = self._stop_counts.get(reason, 0) + 1
+        t5 = perf()
+
+        self._publish(now, odom, scan, obs, cmd, beep)
+        if self.episodes is not None:
+            self._check_episode(now)
+        t6 = perf()
+
+        marks = (t0, t1, t2, t3, t4, t5, t6)
+        for name, begin, end in zip(STAGES, marks, marks[1:], strict=False):
+            self.stage_hist[name].record(end - begin)
+            self.window_hist[name].record(end - begin)
+        self.tick_hist.record(t6 - t0)
+        self.window_hist["tick"].record(t6 - t0)
+        self.tick_ring.add((t6 - t0) / 1e6)
+        self.report.ticks += 1
+
+    def _tracks(self) -> Tracks | None:
+        source = self.config.pedestrians
+        if source == "sim":
+            return self.robot.tracks()
+        if source == "zenoh" and self.telemetry is not None:
+            return self.telemetry.latest_tracks()
+        return None
+
+    def _take_inputs(self, now: int, odom: Odometry | None) -> None:
+        telemetry = self.telemetry
+        if telemetry is None:
+            return
+        active, reason = telemetry.estop()
+        if active:
+            self.supervisor.trigger_estop(reason or "zenoh")
+        else:
+            self.supervisor.release_estop()
+        goal = telemetry.take_goal()
+        if goal is not None:
+            self.set_goal(now, goal, odom)
+
+    def set_goal(self, now: int, goal: Goal, odom: Odometry | None) -> bool:
+        """Accept a goal, or reject and report it (never driven to)."""
+        x, y = (odom.x, odom.y) if odom is not None else (0.0, 0.0)
+        try:
+            self.goal = check_goal(goal, x, y, self.config.max_goal_distance)
+        except GoalError as exc:
+            self._event(now, "goal_rejected", reason=str(exc))
+            return False
+        self._event(now, "goal_accepted", x=goal.x, y=goal.y, yaw=goal.yaw)
+        return True
+
+    def _publish(self, now, odom, scan, obs, cmd: SafeCommand, beep: bool) -> None:
+        for event in self.supervisor.pop_events():
+            self._event(
+                event.stamp_ns,
+                f"{event.kind}_{'started' if event.started else 'cleared'}",
+                reason=event.reason,
+            )
+        if beep:
+            self._event(now, "beep", beep_prob=round(self.beep_prob, 4))
+        telemetry = self.telemetry
+        if telemetry is not None:
+            telemetry.publish_state(
+                now,
+                odom=odom,
+                command=(cmd.v, cmd.omega),
+                beep=beep,
+                beep_prob=self.beep_prob,
+                goal=self.goal,
+                safety="stopped" if cmd.stopped else "ok",
+                reasons=cmd.reasons,
+            )
+            telemetry.publish_scan(now, scan)
+            telemetry.publish_maps(now, obs.sensor_map, obs.ped_map, self.policy.spec.resolution)
+            telemetry.publish_stats(now, self._window_stats)
+        printer = self.config.print_status
+        if printer is not None and now - self._last_status_ns >= 1e9:
+            self._last_status_ns = now
+            printer(self.status_line(odom))
+
+    def _event(self, now: int, kind: str, **details: Any) -> None:
+        if self.telemetry is not None:
+            self.telemetry.event(kind, now, **details)
+
+    # -- episodes (simulator) -------------------------------------------------------------
+
+    def _start_episode(self, now: int) -> None:
+        assert self.episodes is not None
+        self.episodes.reset(self._episode_seed)
+        gx, gy, gyaw = self.episodes.episode_goal()
+        self.goal = Goal(gx, gy, gyaw)
+        self._episode_start_ns = now
+        self._episode_beeps = 0
+        self._event(now, "episode_started", seed=self._episode_seed, goal=list(self.goal))
+
+    def _check_episode(self, now: int) -> None:
+        assert self.episodes is not None
+        outcome = self.episodes.episode_outcome()
+        if outcome is None:
+            return
+        result = EpisodeResult(
+            self._episode_seed, outcome, (now - self._episode_start_ns) / 1e9, self._episode_beeps
+        )
+        self.report.episodes.append(result)
+        self._event(now, "episode_finished", **result.__dict__)
+        if self.config.print_status is not None:
+            self.config.print_status(
+                f"episode {len(self.report.episodes)} (seed {result.seed}): {outcome} "
+                f"in {result.time_s:.1f} s, {result.beeps} beeps"
+            )
+        self._episode_seed += 1
+        if self.config.episodes is None or len(self.report.episodes) < self.config.episodes:
+            self._start_episode(now)
+
+    # -- figures --------------------------------------------------------------------------
+
+    def _window_stats(self) -> dict[str, Any]:
+        """Figures of the last stats window (1 s), then the window restarts."""
+        window = self.window_hist
+        stats = {
+            "rate_hz": self.config.rate_hz,
+            "ticks": self.report.ticks,
+            "overruns": self.report.overruns,
+            "beeps": self.report.beeps,
+            "stages": {name: window[name].summary() for name in STAGES},
+            "tick": window["tick"].summary(),
+        }
+        for hist in window.values():
+            hist.reset()
+        return stats
+
+    def status_line(self, odom: Odometry | None) -> str:
+        distance = (
+            math.hypot(self.goal.x - odom.x, self.goal.y - odom.y)
+            if self.goal is not None and odom is not None
+            else math.nan
+        )
+        state = "ok" if not self.command.stopped else "stop:" + ",".join(self.command.reasons)
+        return (
+            f"ticks {self.report.ticks} | tick p99 {self.tick_hist.quantile_ms(0.99):.2f} ms | "
+            f"overruns {self.report.overruns} | beeps {self.report.beeps} | "
+            f"goal {distance:.2f} m | {state}"
+        )
+
+    def _final_report(self) -> LoopReport:
+        report = self.report
+        report.stages = {name: self.stage_hist[name].summary() for name in STAGES}
+        ticks = self.tick_ring.values()
+        report.tick_ms = _percentiles(ticks)
+        periods = self.period_ring.values()
+        if len(periods):
+            report.period_jitter_ms = _percentiles(np.abs(periods - self.period_ns / 1e6))
+        report.stop_reasons = dict(self._stop_counts)
+        report.peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        report.torch_imported = "torch" in sys.modules
+        return report
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float]:
+    if not len(values):
+        return {}
+    return {
+        "median": round(float(np.median(values)), 4),
+        "p99": round(float(np.percentile(values, 99)), 4),
+        "max": round(float(np.max(values)), 4),
+    }
+
+
+_EMPTY = np.zeros((0, 2), np.float32)
+
+
+def _relative_tracks(tracks: Tracks | None, odom: Odometry | None) -> tuple[np.ndarray, np.ndarray]:
+    """Pedestrian positions relative to the robot and their velocities (odometry frame)."""
+    if tracks is None or odom is None or len(tracks.positions) == 0:
+        return _EMPTY, _EMPTY
+    return tracks.positions - np.array((odom.x, odom.y), np.float32), tracks.velocities
