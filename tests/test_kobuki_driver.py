@@ -7,7 +7,14 @@ import time
 
 import pytest
 
-from sli.drivers.kobuki.codec import BaseControl, Sequence, SoundSequence
+from sli.drivers.kobuki.codec import (
+    BaseControl,
+    ControllerInfo,
+    GetControllerGain,
+    Sequence,
+    SetControllerGain,
+    SoundSequence,
+)
 from sli.drivers.kobuki.commands import base_control
 from sli.drivers.kobuki.driver import FirmwareRefused, KobukiDriver, KobukiError
 from sli.drivers.kobuki.emulator import KobukiEmulator
@@ -222,6 +229,24 @@ def test_raw_tap_sees_every_byte(emulator):
     assert len(feedback_parser().feed(rx)) >= drv.link().frames - 1
     commands = [c for f in command_parser().feed(tx) for c in f.commands]
     assert BaseControl(100, 0) in commands and commands[-1] == BaseControl(0, 0)  # close stops
+
+
+def test_controller_gains_round_trip(emulator):
+    rx = bytearray()
+
+    def answers():
+        return [f.controller_info for f in feedback_parser().feed(bytes(rx)) if f.controller_info]
+
+    def tap(direction, stamp, data):
+        if direction == "rx":
+            rx.extend(data)
+
+    with KobukiDriver(emulator.port, raw_tap=tap) as drv:
+        drv.send(SetControllerGain(1, 120_000, 50, 1_500))
+        drv.send(GetControllerGain())
+        wait_until(lambda: emulator.gains == ControllerInfo(1, 120_000, 50, 1_500))
+        wait_until(answers)
+    assert answers() == [ControllerInfo(1, 120_000, 50, 1_500)]
 
 
 def test_failing_raw_tap_does_not_break_the_link(emulator):
