@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import subprocess
 import time
 from pathlib import Path
 
@@ -116,59 +117,116 @@ def test_session_that_cannot_open_is_one_line():
 # ---- access control -------------------------------------------------------------------------
 
 
-def acl_example() -> str:
-    """The JSON5 block that follows the `acl-example` marker in docs/telemetry.md."""
-    text = DOCS.read_text()
-    block = re.search(r"<!-- acl-example -->\s*```json5\n(.*?)```", text, re.DOTALL)
-    assert block, "docs/telemetry.md lost its ACL example"
-    return block.group(1)
+def doc_block(marker: str) -> str:
+    """The JSON5 block that follows `<!-- marker -->` in docs/telemetry.md."""
+    found = re.search(rf"<!-- {marker} -->\s*```json5\n(.*?)```", DOCS.read_text(), re.DOTALL)
+    assert found, f"docs/telemetry.md lost its {marker} block"
+    return found.group(1)
 
 
-def test_documented_acl_lets_only_the_operator_send_inputs(tmp_path):
+def put_inputs(session: zenoh.Session, x: float) -> None:
+    for topic, payload in (
+        ("goal", {"x": x, "y": 0.0}),
+        ("estop", {"stop": True, "reason": f"from {x}"}),
+        ("pedestrians", {"tracks": [{"id": 1, "x": x, "y": 0, "vx": 0, "vy": 0}]}),
+    ):
+        publisher = session.declare_publisher(f"sli/tb2/{topic}")
+        assert wait_for(lambda p=publisher: p.matching_status.matching)
+        publisher.put(json.dumps(payload))
+        publisher.undeclare()
+
+
+def assert_only_the_operator_moves_the_robot(
+    robot: zenoh.Session, operator: zenoh.Session, stranger: zenoh.Session
+) -> None:
+    with Telemetry(robot, "tb2", accept_goals=True) as tel:
+        states = Collector()
+        _sub = stranger.declare_subscriber("sli/tb2/state", states)
+        assert wait_for(lambda: tel.listening("state"))
+
+        put_inputs(stranger, 13.0)
+        time.sleep(0.5)
+        assert tel.take_goal() is None
+        assert tel.estop() == (False, "")
+        assert tel.latest_tracks() is None
+
+        put_inputs(operator, 7.0)
+        assert wait_for(lambda: tel.latest_tracks() is not None)
+        assert wait_for(lambda: tel.estop() == (True, "from 7.0"))
+        assert tel.take_goal() == (7.0, 0.0, None)
+
+        # Telemetry still flows to everyone, the stranger included.
+        now = time.monotonic_ns()
+        assert tel.publish_state(
+            now, odom=None, command=(0.0, 0.0), beep=False, beep_prob=None,
+            goal=None, safety="estop", reasons=["remote e-stop"],
+        )  # fmt: skip
+        assert wait_for(lambda: states.messages)
+        assert states.messages[0]["safety"]["state"] == "estop"
+
+
+def test_documented_acl_lets_only_the_operator_zid_send_inputs(tmp_path):
     config_file = tmp_path / "robot.json5"
-    config_file.write_text(acl_example())
+    config_file.write_text(doc_block("acl-example"))
     endpoint = loopback_endpoint()
     # The documented file as is; only the listen endpoint moves to a free loopback port.
     robot = open_session(ZenohOptions(config_file=config_file, listen=(endpoint,), multicast=False))
     try:
         with (
-            Telemetry(robot, "tb2", accept_goals=True) as tel,
             connected(endpoint, zid=STRANGER_ZID) as stranger,
             connected(endpoint, zid=OPERATOR_ZID) as operator,
         ):
-            states = Collector()
-            _sub = stranger.declare_subscriber("sli/tb2/state", states)
-            assert wait_for(lambda: tel.listening("state"))
-
-            def put_all(session: zenoh.Session, x: float) -> None:
-                for topic, payload in (
-                    ("goal", {"x": x, "y": 0.0}),
-                    ("estop", {"stop": True, "reason": f"from {x}"}),
-                    ("pedestrians", {"tracks": [{"id": 1, "x": x, "y": 0, "vx": 0, "vy": 0}]}),
-                ):
-                    publisher = session.declare_publisher(f"sli/tb2/{topic}")
-                    assert wait_for(lambda p=publisher: p.matching_status.matching)
-                    publisher.put(json.dumps(payload))
-                    publisher.undeclare()
-
-            put_all(stranger, 13.0)
-            time.sleep(0.5)
-            assert tel.take_goal() is None
-            assert tel.estop() == (False, "")
-            assert tel.latest_tracks() is None
-
-            put_all(operator, 7.0)
-            assert wait_for(lambda: tel.latest_tracks() is not None)
-            assert wait_for(lambda: tel.estop() == (True, "from 7.0"))
-            assert tel.take_goal() == (7.0, 0.0, None)
-
-            # Telemetry still flows to everyone, the stranger included.
-            now = time.monotonic_ns()
-            assert tel.publish_state(
-                now, odom=None, command=(0.0, 0.0), beep=False, beep_prob=None,
-                goal=None, safety="estop", reasons=["remote e-stop"],
-            )  # fmt: skip
-            assert wait_for(lambda: states.messages)
-            assert states.messages[0]["safety"]["state"] == "estop"
+            assert_only_the_operator_moves_the_robot(robot, operator, stranger)
     finally:
         robot.close()
+
+
+def make_test_ca(directory: Path) -> None:
+    """A CA and certificates for robot, operator and stranger (CN <who>.lab.example), valid for
+    localhost / 127.0.0.1, made with the openssl command line."""
+
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=directory, check=True, capture_output=True)
+
+    ec = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes")
+    openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+            "-subj", "/CN=sli test CA")  # fmt: skip
+    (directory / "leaf.ext").write_text(
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nextendedKeyUsage=serverAuth,clientAuth\n"
+    )
+    for who in ("robot", "operator", "stranger"):
+        openssl("req", *ec, "-keyout", f"{who}.key", "-out", f"{who}.csr",
+                "-subj", f"/CN={who}.lab.example")  # fmt: skip
+        openssl("x509", "-req", "-in", f"{who}.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+                "-CAcreateserial", "-out", f"{who}.pem", "-days", "2",
+                "-extfile", "leaf.ext")  # fmt: skip
+
+
+def test_documented_mtls_acl_lets_only_the_operator_certificate_send_inputs(tmp_path):
+    make_test_ca(tmp_path)
+    moved = {"/etc/sli/tls/": f"{tmp_path}/"}
+
+    def config(marker: str, name: str, **replace: str) -> Path:
+        text = doc_block(marker)
+        for old, new in (moved | replace).items():
+            text = text.replace(old, new)
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    endpoint = loopback_endpoint().replace("tcp/127.0.0.1", "tls/localhost")
+    robot_file = config("acl-mtls-example", "robot.json5")
+    operator_file = config("laptop-mtls-example", "operator.json5")
+    stranger_file = config("laptop-mtls-example", "stranger.json5", **{"operator.": "stranger."})
+    robot = open_session(ZenohOptions(config_file=robot_file, listen=(endpoint,), multicast=False))
+    sessions = [robot]
+    try:
+        for file in (operator_file, stranger_file):
+            sessions.append(
+                open_session(ZenohOptions(config_file=file, connect=(endpoint,), multicast=False))
+            )
+        assert wait_for(lambda: len(robot.info.peers_zid()) == 2), "a TLS peer did not connect"
+        assert_only_the_operator_moves_the_robot(robot, sessions[1], sessions[2])
+    finally:
+        for session in reversed(sessions):
+            session.close()
