@@ -29,6 +29,7 @@ from typing import Any, TextIO
 import zenoh
 
 from sli.runtime.telemetry import check_robot_id, topic_key
+from sli.runtime.telemetry_payloads import HEADER_KEYS
 from sli.runtime.zenoh_session import (
     ZenohConfigError,
     add_zenoh_arguments,
@@ -219,7 +220,8 @@ def _state_rate(arrivals: Sequence[float], now: float) -> str:
     return f"state {len(recent)} Hz, last {now - arrivals[-1]:.2f} s ago"
 
 
-def _f(value: Any, spec: str) -> str:
+def _number(value: Any, spec: str) -> str:
+    """A number formatted for the screen, or "-" where the robot sent null (or nothing)."""
     return (
         "-"
         if not isinstance(value, (int, float)) or isinstance(value, bool)
@@ -237,41 +239,43 @@ def _state_lines(state: Mapping[str, Any] | None) -> list[str]:
     safety = state.get("safety") or {}
     yaw = pose.get("yaw")
     yaw_deg = math.degrees(yaw) if isinstance(yaw, (int, float)) else None
-    goal_text = (
-        "none"
-        if not goal
-        else f"({_f(goal.get('x'), '.2f')}, {_f(goal.get('y'), '.2f')})"
-        f"  distance {_f(state.get('distance_to_goal'), '.2f')} m"
-    )
+    x, y = _number(pose.get("x"), "7.3f"), _number(pose.get("y"), "7.3f")
+    v, w = _number(velocity.get("v"), "5.2f"), _number(velocity.get("omega"), "5.2f")
+    cmd_v, cmd_w = _number(command.get("v"), "5.2f"), _number(command.get("omega"), "5.2f")
+    goal_text = "none"
+    if goal:
+        distance = _number(state.get("distance_to_goal"), ".2f")
+        goal_text = (
+            f"({_number(goal.get('x'), '.2f')}, {_number(goal.get('y'), '.2f')})"
+            f"  distance {distance} m"
+        )
     reasons = ", ".join(safety.get("reasons") or [])
     return [
-        f"pose:     x {_f(pose.get('x'), '7.3f')} m  y {_f(pose.get('y'), '7.3f')} m"
-        f"  yaw {_f(yaw_deg, '6.1f')}°",
-        f"velocity: v {_f(velocity.get('v'), '5.2f')} m/s  ω {_f(velocity.get('omega'), '5.2f')}"
-        f" rad/s   command v {_f(command.get('v'), '5.2f')}  ω {_f(command.get('omega'), '5.2f')}",
-        f"beep:     {'BEEP' if state.get('beep') else 'no'}  p {_f(state.get('beep_prob'), '.2f')}",
+        f"pose:     x {x} m  y {y} m  yaw {_number(yaw_deg, '6.1f')}°",
+        f"velocity: v {v} m/s  ω {w} rad/s   command v {cmd_v}  ω {cmd_w}",
+        f"beep:     {'BEEP' if state.get('beep') else 'no'}"
+        f"  p {_number(state.get('beep_prob'), '.2f')}",
         f"goal:     {goal_text}",
         f"safety:   {safety.get('state', '-')}" + (f"  ({reasons})" if reasons else ""),
     ]
 
 
+def _timing(name: str, figures: Mapping[str, Any]) -> str:
+    median, p99 = figures.get("median_ms"), figures.get("p99_ms")
+    return f"{name} {_number(median, '.2f')}/{_number(p99, '.2f')}"
+
+
 def _stats_lines(stats: Mapping[str, Any] | None) -> list[str]:
     if stats is None:
         return ["loop:     (no stats yet)"]
-    header = {"schema", "robot", "seq", "stamp_ns", "time"}
     scalars, timings = [], []
     for key, value in stats.items():
-        if key in header:
+        if key in HEADER_KEYS:
             continue
         if isinstance(value, Mapping) and all(isinstance(v, Mapping) for v in value.values()):
-            timings += [
-                f"{name} {_f(t.get('median_ms'), '.2f')}/{_f(t.get('p99_ms'), '.2f')}"
-                for name, t in value.items()
-            ]
+            timings += [_timing(name, figures) for name, figures in value.items()]
         elif isinstance(value, Mapping):
-            timings.append(
-                f"{key} {_f(value.get('median_ms'), '.2f')}/{_f(value.get('p99_ms'), '.2f')}"
-            )
+            timings.append(_timing(key, value))
         else:
             scalars.append(f"{key} {value:.4g}" if isinstance(value, float) else f"{key} {value}")
     lines = [f"loop:     {'  '.join(scalars)}"]
@@ -290,7 +294,7 @@ def _event_line(event: Mapping[str, Any]) -> str:
     details = " ".join(
         f"{key}={json.dumps(value, separators=(',', ':'))}"
         for key, value in event.items()
-        if key not in {"schema", "robot", "seq", "stamp_ns", "time", "kind"}
+        if key not in HEADER_KEYS and key != "kind"
     )
     return f"{clock} {event.get('kind', '?')} {details}".rstrip()
 
