@@ -36,7 +36,9 @@ def _add_init(sub: argparse._SubParsersAction) -> None:
         description="Write an untrained checkpoint: the same --arch and --seed always give the "
         "same weights. Use it to test export and the runtime before training.",
     )
-    p.add_argument("--arch", choices=sorted(ARCHS), default="compact", help="network widths")
+    p.add_argument(
+        "--arch", choices=sorted(ARCHS), default="compact", help="network widths (default: compact)"
+    )
     p.add_argument("--seed", type=int, default=0, help="initialisation seed (default 0)")
     p.add_argument("-o", "--output", type=Path, required=True, help="checkpoint file to write")
     p.set_defaults(func=_run_init)
