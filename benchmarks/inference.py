@@ -1,7 +1,7 @@
-"""Inference latency of the `paper` fused policy at batch 1 on one thread: torch eager against
-onnxruntime FP32 (and int8 QDQ), as the robot runs it (one call per tick).
+"""Inference latency of the fused policy (`paper` unless --arch) at batch 1 on one thread:
+torch eager against onnxruntime FP32 (and int8 QDQ), as the robot runs it (one call per tick).
 
-    .venv/bin/python benchmarks/inference.py [--runs 1000] [--warmup 200] [--no-int8]
+    .venv/bin/python benchmarks/inference.py [--arch paper] [--runs 1000] [--warmup 200] [--no-int8]
 
 Prints median and p99 per engine, the model's MFLOPs per call (multiply-adds counted as two
 FLOPs, convolutions and fully-connected layers only) and the GFLOP/s the ORT median implies.
@@ -22,7 +22,7 @@ from torch import nn
 from sli.export.onnx_export import export_fused
 from sli.export.probes import random_probes, verification_probes
 from sli.export.quantize import quantize_int8
-from sli.models import FusedPolicy, build_networks
+from sli.models import ARCHS, FusedPolicy, build_networks
 from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
 
 
@@ -80,13 +80,14 @@ def summary(name: str, times: np.ndarray) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--arch", choices=sorted(ARCHS), default="paper")
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--no-int8", action="store_true", help="skip the int8 QDQ model")
     args = parser.parse_args()
 
     torch.set_num_threads(1)
-    planner, interaction = build_networks("paper", seed=0)
+    planner, interaction = build_networks(args.arch, seed=0)
     policy = FusedPolicy(planner, interaction).eval()
     obs = verification_probes(count=16)
     feeds = {k: obs[k][3:4] for k in INPUT_NAMES}  # a pedestrian in front, goal ahead
