@@ -141,16 +141,21 @@ class Telemetry:
         clock: Callable[[], int] = time.monotonic_ns,
         own_session: bool = False,
     ) -> None:
-        self.robot_id = check_robot_id(robot_id)
-        self.accept_goals = accept_goals
         self._session = session
         self._own_session = own_session
+        self._closed = False
+        self._entities: list[Any] = []
+        try:
+            self.robot_id = check_robot_id(robot_id)
+        except ValueError:
+            self.close()  # an owned session must not outlive a refused start
+            raise
+        self.accept_goals = accept_goals
         self._status = status
         self._clock = clock
         self._started_ns = time.monotonic_ns()
         self._version = _package_version()
         self._rates = {"state": state_hz, "scan": scan_hz, "maps": maps_hz, "stats": stats_hz}
-        self._closed = False
         self.publish_errors = 0
         self._last_stats: dict[str, Any] | None = None
         self._scan_encoder = ScanEncoder()
@@ -170,7 +175,6 @@ class Telemetry:
         self._suppressed = dict.fromkeys(_REFUSABLE, 0)
         self._rejection_lock = threading.Lock()
 
-        self._entities: list[Any] = []
         try:
             self._topics = {
                 name: _Topic(

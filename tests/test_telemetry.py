@@ -16,6 +16,7 @@ from zenoh_loopback import Collector, connected, listening, loopback_endpoint, w
 from sli.drivers.base import Odometry, Scan
 from sli.runtime.telemetry import RateLimiter, Telemetry, check_robot_id
 from sli.runtime.telemetry_payloads import decode_maps, decode_scan
+from sli.runtime.zenoh_session import ZenohOptions, open_session
 
 ROBOT = "t1"
 PERIOD_60HZ = 1_000_000_000 // 60
@@ -470,4 +471,9 @@ def test_robot_id_must_be_one_key_chunk(link):
             check_robot_id(bad)
     with pytest.raises(ValueError, match="robot id"):
         Telemetry(robot, "sli/*")
+    assert not robot.is_closed()
+    owned = open_session(ZenohOptions(listen=(loopback_endpoint(),), multicast=False))
+    with pytest.raises(ValueError, match="robot id"):
+        Telemetry(owned, "a/b", own_session=True)
+    assert owned.is_closed()
     assert check_robot_id("tb2-lab.01_a") == "tb2-lab.01_a"
