@@ -235,8 +235,14 @@ def _run(args: argparse.Namespace) -> int:
             notifier=notifier,
         )
         loops.append(loop)
+        stops: list[str] = []
+
+        def on_signal(signum: int, _frame: object) -> None:
+            stops.append(signal.Signals(signum).name)
+            loop.request_stop()
+
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: loop.request_stop())
+            signal.signal(sig, on_signal)
         if args.realtime:
             note = make_realtime(args.cpu)
             if note:
@@ -246,17 +252,23 @@ def _run(args: argparse.Namespace) -> int:
         try:
             report = loop.run()
         except Exception as exc:
-            robot.set_velocity(0.0, 0.0)  # stop first, then report
-            notifier.stopping()
+            _stop(robot, notifier, telemetry, "loop_failed")  # stop first, then report
             print(f"sli-runtime: loop failed: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 1
-        notifier.stopping()
-        robot.set_velocity(0.0, 0.0)
+        _stop(robot, notifier, telemetry, stops[0] if stops else "finished")
     if not args.quiet:
         print(summary(report))
     if args.stats_json:
         _write_json(args.stats_json, asdict(report))
     return 0
+
+
+def _stop(robot: Robot, notifier: SdNotifier, telemetry: Any, why: str) -> None:
+    """Zero velocity to the robot, then tell systemd and the telemetry subscribers."""
+    robot.set_velocity(0.0, 0.0)
+    notifier.stopping()
+    if telemetry is not None:
+        telemetry.event("shutdown", reason=why, command=[0.0, 0.0])
 
 
 def _status(loop: Loop, policy: Policy, config: LoopConfig) -> dict[str, Any]:

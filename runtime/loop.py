@@ -118,7 +118,8 @@ class Loop:
         self.notifier = notifier or SdNotifier(None)
         self.builder = ObservationBuilder(policy.spec)
         self.period_ns = round(1e9 / config.rate_hz)
-        self.goal = goal
+        self.goal: Goal | None = None
+        self._pending_goal = goal  # checked against the first odometry, like a zenoh goal
         self.episodes: Episodes | None = robot if hasattr(robot, "episode_outcome") else None
         self.stage_hist = {name: LatencyHistogram() for name in STAGES}
         self.window_hist = {name: LatencyHistogram() for name in (*STAGES, "tick")}
@@ -250,27 +251,34 @@ class Loop:
 
     def _take_inputs(self, now: int, odom: Odometry | None) -> None:
         telemetry = self.telemetry
-        if telemetry is None:
-            return
-        active, reason = telemetry.estop()
-        if active:
-            self.supervisor.trigger_estop(reason or "zenoh")
-        else:
-            self.supervisor.release_estop()
-        goal = telemetry.take_goal()
-        if goal is not None:
-            self.set_goal(now, goal, odom)
+        if telemetry is not None:
+            active, reason = telemetry.estop()  # latched there until an explicit clear
+            if active:
+                self.supervisor.trigger_estop(reason or "zenoh")
+            else:
+                self.supervisor.release_estop()
+            goal = telemetry.take_goal()
+            if goal is not None:
+                self._pending_goal = goal
+        if self._pending_goal is not None and odom is not None:
+            self._set_goal(now, self._pending_goal, odom)
+            self._pending_goal = None
 
-    def set_goal(self, now: int, goal: Goal, odom: Odometry | None) -> bool:
-        """Accept a goal, or reject and report it (never driven to)."""
-        x, y = (odom.x, odom.y) if odom is not None else (0.0, 0.0)
+    def _set_goal(self, now: int, goal: Goal, odom: Odometry) -> None:
+        """Accept a goal, or reject and report it: a rejected goal is never driven to, and the
+        robot keeps its previous goal."""
         try:
-            self.goal = check_goal(goal, x, y, self.config.max_goal_distance)
+            goal = check_goal(Goal(*goal), odom.x, odom.y, self.config.max_goal_distance)
         except GoalError as exc:
             self._event(now, "goal_rejected", reason=str(exc))
-            return False
+            self._note(f"goal rejected: {exc}")
+            return
+        self.goal = goal
         self._event(now, "goal_accepted", x=goal.x, y=goal.y, yaw=goal.yaw)
-        return True
+
+    def _note(self, line: str) -> None:
+        if self.config.print_status is not None:
+            self.config.print_status(line)
 
     def _publish(self, now, odom, scan, obs, cmd: SafeCommand, beep: bool) -> None:
         for event in self.supervisor.pop_events():
