@@ -3,7 +3,7 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-RUN_ARGS ?= --robot sim --episodes 3
+RUN_ARGS ?= --robot sim --episodes 3 --no-multicast --listen tcp/127.0.0.1:7447
 
 .PHONY: run test lint bench clean
 
