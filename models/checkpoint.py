@@ -107,6 +107,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         planner, interaction, spec, provenance = _parse(payload)
     except CheckpointError as e:
         raise CheckpointError(f"{path}: {e}") from None
+    except Exception as e:  # a value of a type no check anticipated (e.g. a tensor as a tag)
+        detail = (str(e).strip().splitlines() or [""])[0]
+        raise CheckpointError(
+            f"{path}: malformed checkpoint ({type(e).__name__}: {detail})"
+        ) from None
     return Checkpoint(planner, interaction, spec, provenance, hashlib.sha256(data).hexdigest())
 
 

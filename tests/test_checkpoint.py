@@ -142,6 +142,8 @@ def _inf(d: dict) -> None:
         (_set("obs_spec/resolution", 0.1), "differs in: resolution"),
         (_set("provenance/seed", "eleven"), "provenance.seed"),
         (_set("provenance/metrics", {"loss": "low"}), "provenance.metrics"),
+        (_set("format", torch.ones(2)), "wrong format tag tensor"),
+        (_set("obs_spec/map_size", torch.ones(3)), "malformed checkpoint"),
     ],
 )
 def test_invalid_checkpoints_are_refused_with_a_reason(tmp_path, payload, mutate, message):
