@@ -3,7 +3,8 @@
 Gives the expert planner a sense of direction that a short rollout lacks (a box straight between
 the robot and its goal is a dead end for "get closer"). Cells closer to an obstacle than the
 inflation radius are blocked; distances grow by 1 or √2 cells per 8-connected move, relaxed with
-whole-array minimum updates until nothing changes.
+whole-array minimum updates until nothing changes. Blocked cells sit on a plateau above all
+reachable costs.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ _SQRT2 = float(np.sqrt(2.0))
 # (row shift, column shift, step length in cells) of the 8 moves.
 _MOVES = [(dr, dc, _SQRT2 if dr and dc else 1.0) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
 _MOVES = [m for m in _MOVES if m[:2] != (0, 0)]
+_PLATEAU = 1.0  # m above the largest reachable cost, for blocked cells
 
 
 class CostToGo:
@@ -60,19 +62,19 @@ class CostToGo:
         inner[r, c] = 0.0
         free = ~blocked
         free[r, c] = True
-        # Shortest paths through free cells, then the same relaxation into the blocked cells so
-        # that interpolation next to an obstacle stays finite and continuous.
-        for mask in (free, None):
-            while True:
-                best = inner.copy()
-                for dr, dc, step in _MOVES:
-                    neighbour = dist[1 + dr : rows + 1 + dr, 1 + dc : cols + 1 + dc]
-                    np.minimum(best, neighbour + step, out=best)
-                if mask is not None:
-                    best[~mask] = np.inf
-                if np.array_equal(best, inner):
-                    break
-                inner[:] = best
+        while True:  # shortest paths through the free cells
+            best = inner.copy()
+            for dr, dc, step in _MOVES:
+                neighbour = dist[1 + dr : rows + 1 + dr, 1 + dc : cols + 1 + dc]
+                np.minimum(best, neighbour + step, out=best)
+            best[~free] = np.inf
+            if np.array_equal(best, inner):
+                break
+            inner[:] = best
+        # Blocked and unreachable cells get a plateau above every reachable cost: interpolation
+        # next to an obstacle stays finite and pushes away from it, never through it.
+        finite = np.isfinite(inner)
+        inner[~finite] = inner[finite].max() + _PLATEAU / self.res
         return inner * self.res
 
     def value(self, points: np.ndarray) -> np.ndarray:

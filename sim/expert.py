@@ -42,7 +42,7 @@ class ExpertConfig:
     w_collision: float = 4.0
     ped_hard_time: float = 0.6  # s, a predicted pedestrian hit this soon is all but forbidden
     reaction_time: float = 0.5  # s added to the braking time when judging obstacle hits
-    heading_lookahead: float = 0.5  # m ahead of the end pose where facing the path is judged
+    heading_lookahead: float = 0.5  # m ahead of a pose where facing the path is judged
     costmap_inflation: float = 0.05  # m beyond the robot radius that the cost-to-go avoids
 
 

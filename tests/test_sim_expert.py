@@ -1,0 +1,61 @@
+"""The privileged expert planner: reaches goals around obstacles and pedestrians."""
+
+import numpy as np
+
+from sli.sim.expert import ExpertPlanner
+from sli.sim.geometry import Obstacles
+from sli.sim.params import SimParams
+from sli.sim.scenarios import custom_world, make_world
+
+
+def _drive(world, expert):
+    while not world.done:
+        world.step(*expert.act(world))
+    return world.outcome
+
+
+def test_reaches_the_goal_in_an_empty_world():
+    world = custom_world((0.0, 0.0, 2.0), (4.0, 1.0))
+    assert _drive(world, ExpertPlanner()) == "success"
+    assert world.outcome_time < 12.0
+
+
+def test_goes_around_a_box_straight_in_its_way():
+    box = Obstacles(boxes=[[2.0, 0.0, 0.3, 0.8, 0.0]])
+    world = custom_world((0.0, 0.0, 0.0), (4.5, 0.0), obstacles=box)
+    assert _drive(world, ExpertPlanner()) == "success"
+
+
+def test_avoids_a_pedestrian_that_does_not_avoid_it():
+    params = SimParams(ped_sees_robot=False)
+    world = custom_world(
+        (0.0, 0.0, 0.0),
+        (6.0, 0.0),
+        ped_pos=[(7.0, 0.05)],
+        ped_goals=[(-3.0, 0.05)],
+        ped_speeds=[0.8],
+        params=params,
+    )
+    assert _drive(world, ExpertPlanner()) == "success"
+    assert world.min_ped_distance > params.robot_radius + params.ped_radius
+
+
+def test_commands_are_in_bounds_deterministic_and_leave_the_world_alone():
+    world = make_world("random", 4)
+    for _ in range(5):
+        world.step(0.3, 0.2)
+    before = world.get_state()
+    expert = ExpertPlanner()
+    v, omega = expert.act(world)
+    assert (v, omega) == ExpertPlanner().act(world)
+    assert 0.0 <= v <= 0.6 and -0.9 <= omega <= 0.9
+    after = world.get_state()
+    assert all(
+        np.array_equal(before[k], after[k]) for k in ("robot", "ped_pos", "ped_vel", "t", "command")
+    )
+
+
+def test_good_baseline_on_random_episodes():
+    expert = ExpertPlanner()
+    outcomes = [_drive(make_world("random", seed), expert) for seed in range(12)]
+    assert outcomes.count("success") >= 10
