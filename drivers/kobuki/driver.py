@@ -300,8 +300,8 @@ class KobukiDriver:
     def _lose(self, error: KobukiError) -> None:
         """A connection attempt failed or the link broke: report it at once (the first failure
         ends start()), close the port and let the retry loop reconnect."""
-        if self._detail != str(error):
-            log.warning("%s", error)
+        if self._detail != str(error) and self._first_outcome.is_set():
+            log.warning("%s", error)  # a failure of start() is its caller's to report
         was_connected = self._connected
         with self._lock:
             self._connected = False
