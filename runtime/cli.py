@@ -28,6 +28,7 @@ from sli.runtime.policy import Policy, PolicyError
 from sli.runtime.realtime import make_realtime
 from sli.runtime.safety import SafetyConfig, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
+from sli.runtime.telemetry import Telemetry, check_robot_id
 from sli.runtime.timing import RealClock, VirtualClock
 from sli.runtime.zenoh_session import (
     ZenohConfigError,
@@ -100,7 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     devices.add_argument("--hokuyo-port", default="/dev/hokuyo", metavar="PATH")
 
     tele = p.add_argument_group("telemetry")
-    tele.add_argument("--robot-id", help="zenoh key prefix sli/<id>/ (default: the robot kind)")
+    tele.add_argument(
+        "--robot-id",
+        type=check_robot_id,
+        help="zenoh key prefix sli/<id>/ (default: the robot kind)",
+    )
     tele.add_argument("--no-telemetry", action="store_true", help="open no zenoh session")
     add_zenoh_arguments(p)
     return p
@@ -111,6 +116,10 @@ def make_robot(args: argparse.Namespace) -> Robot:
         from sli.drivers.sim_robot import SimRobot
 
         return SimRobot(scenario=args.scenario, seed=args.seed)
+    if args.robot == "kobuki":
+        from sli.drivers.turtlebot import TurtleBot
+
+        return TurtleBot(kobuki_port=args.kobuki_port, hokuyo_port=args.hokuyo_port)
     raise UsageError(f"--robot {args.robot} is not available in this build")
 
 
@@ -207,8 +216,6 @@ def _run(args: argparse.Namespace) -> int:
     with ExitStack() as stack:
         telemetry = None
         if not args.no_telemetry:
-            from sli.runtime.telemetry import Telemetry
-
             session = open_session(options_from_args(args))
             telemetry = stack.enter_context(
                 Telemetry(

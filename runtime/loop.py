@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sli.drivers.base import Odometry, Robot, Scan, Tracks
+from sli.drivers.base import DeviceStatus, Odometry, Robot, Scan, Tracks
 from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.goal import Goal, GoalError, check_goal, goal_reached
 from sli.runtime.observation import ObservationBuilder
@@ -136,6 +136,7 @@ class Loop:
         self._last_tick_start: int | None = None
         self._last_status_ns = 0
         self._stop_counts: dict[str, int] = {}
+        self._device_connected: dict[str, bool] = {}
 
     # -- control --------------------------------------------------------------------------
 
@@ -186,6 +187,7 @@ class Loop:
             robot.safety(),
             robot.devices(),
         )
+        self._report_devices(now, devices)
         tracks = self._tracks()
         self._take_inputs(now, odom)
         t1 = perf()
@@ -240,6 +242,18 @@ class Loop:
         self.window_hist["tick"].record(t6 - t0)
         self.tick_ring.add((t6 - t0) / 1e6)
         self.report.ticks += 1
+
+    def _report_devices(self, now: int, devices: list[DeviceStatus]) -> None:
+        """An event when a device connects or disconnects (the supervisor stops the robot)."""
+        for device in devices:
+            if self._device_connected.get(device.name) != device.connected:
+                self._device_connected[device.name] = device.connected
+                self._event(
+                    now, "device", name=device.name, connected=device.connected,
+                    detail=device.detail,
+                )  # fmt: skip
+                if not device.connected:
+                    self._note(f"device {device.name} disconnected: {device.detail}")
 
     def _tracks(self) -> Tracks | None:
         source = self.config.pedestrians

@@ -209,3 +209,9 @@ def test_realtime_loop_keeps_its_rate(tmp_path):
     # every deadline is either run or counted as an overrun
     assert report["ticks"] + report["overruns"] == pytest.approx(120, abs=2)
     assert report["period_jitter_ms"]["median"] < 16.67
+
+
+def test_bad_robot_id_is_a_usage_error():
+    result = run_runtime("--robot-id", "a/b*", "--duration", "1", timeout=60)
+    assert result.returncode == 2
+    assert "--robot-id" in result.stderr and "Traceback" not in result.stderr
