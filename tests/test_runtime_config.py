@@ -1,0 +1,26 @@
+"""The shipped robot configuration is a valid `sli-runtime` command line."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+from sli.runtime.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _env_value(path: Path, key: str) -> str:
+    for line in path.read_text().splitlines():
+        if line.startswith(f"{key}="):
+            return shlex.split(line.partition("=")[2])[0]
+    raise AssertionError(f"{key} not in {path}")
+
+
+def test_service_arguments_parse():
+    args = build_parser().parse_args(
+        shlex.split(_env_value(ROOT / "systemd" / "sli-runtime.env", "SLI_ARGS"))
+    )
+    assert args.robot == "kobuki"
+    assert (args.kobuki_port, args.hokuyo_port) == ("/dev/kobuki", "/dev/hokuyo")
+    assert args.realtime
