@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sli.models import ARCHS, build_networks, make_provenance, save_checkpoint
+from sli.train.commands import add_commands
 
 
 class UsageError(Exception):
@@ -26,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_init(sub)
+    add_commands(sub)
     return parser
 
 

@@ -1,0 +1,147 @@
+"""The training subcommands of `sli-train` (registered by `sli.train.cli.build_parser`):
+
+sli-train all --out DIR [--smoke] [--arch compact] [--seed 0] [--workers 2]
+sli-train label stats LABELS.npz
+sli-train label render LABELS.npz --out DIR [--count N] [--only beep|no_beep] [--start K]
+sli-train label apply LABELS.npz DECISIONS.csv [-o OUT.npz]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sli.models import ARCHS
+from sli.train.arrays import DataError
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    _add_all(sub)
+    _add_label(sub)
+
+
+def _usage(message: str) -> Exception:
+    from sli.train.cli import UsageError
+
+    return UsageError(message)
+
+
+# ----- all -----
+
+
+def _add_all(sub) -> None:
+    p = sub.add_parser(
+        "all",
+        help="the whole pipeline: data, SLI, imitation, PPO, export (resumable)",
+        description="Collect expert data with oracle beep labels, train the SLI module, the "
+        "planner by behaviour cloning and DAgger, fine-tune it by PPO with SLI in the loop, "
+        "and export both models. Rerunning with the same --out resumes.",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--smoke", action="store_true", help="tiny sizes (CI, minutes)")
+    p.add_argument("--arch", choices=sorted(ARCHS), default="compact")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="simulation worker processes")
+    p.add_argument("--ppo-iterations", type=int, help="override the number of PPO iterations")
+    p.set_defaults(func=_run_all)
+
+
+def _run_all(args: argparse.Namespace, command: str) -> None:
+    import dataclasses
+
+    from sli.train.pipeline import PipelineConfig, run_pipeline
+
+    if args.seed < 0 or args.workers < 1:
+        raise _usage("--seed must be >= 0 and --workers >= 1")
+    if args.out.exists() and not args.out.is_dir():
+        raise _usage(f"{args.out}: not a directory")
+    config = PipelineConfig.smoke() if args.smoke else PipelineConfig()
+    config = dataclasses.replace(config, arch=args.arch, seed=args.seed, workers=args.workers)
+    if args.ppo_iterations is not None:
+        if args.ppo_iterations < 0:
+            raise _usage("--ppo-iterations must be >= 0")
+        ppo = dataclasses.replace(config.ppo, iterations=args.ppo_iterations)
+        config = dataclasses.replace(config, ppo=ppo)
+    summary = run_pipeline(args.out, config, command)
+    print(json.dumps({k: summary.get(k) for k in ("stages",)}, indent=1))
+
+
+# ----- label -----
+
+
+def _add_label(sub) -> None:
+    p = sub.add_parser(
+        "label",
+        help="review and set SLI labels",
+        description="Review SLI label files: class balance, one PNG per situation with a "
+        "decisions CSV to edit, and applying edited decisions (source 'human').",
+    )
+    lsub = p.add_subparsers(dest="label_command", required=True, metavar="ACTION")
+    s = lsub.add_parser("stats", help="class balance of a label file")
+    s.add_argument("labels", type=Path)
+    s.set_defaults(func=_run_stats)
+    r = lsub.add_parser("render", help="PNGs of situations and a decisions.csv to edit")
+    r.add_argument("labels", type=Path)
+    r.add_argument("--out", type=Path, required=True, help="directory for the PNGs and CSV")
+    r.add_argument("--count", type=int, default=50, help="how many situations (default 50)")
+    r.add_argument("--start", type=int, default=0, help="first index considered")
+    r.add_argument("--only", choices=("beep", "no_beep"), help="only situations with this label")
+    r.set_defaults(func=_run_render)
+    a = lsub.add_parser("apply", help="write reviewed decisions back into a label file")
+    a.add_argument("labels", type=Path)
+    a.add_argument("decisions", type=Path, help="CSV with header index,label")
+    a.add_argument("-o", "--output", type=Path, help="file to write (default: in place)")
+    a.set_defaults(func=_run_apply)
+
+
+def _load(path: Path):
+    from sli.train.labels import load_labels
+
+    try:
+        return load_labels(path)
+    except DataError as e:
+        raise _usage(str(e)) from None
+
+
+def _run_stats(args: argparse.Namespace, command: str) -> None:
+    from sli.train.labels import class_balance
+
+    print(json.dumps(class_balance(_load(args.labels)), indent=1))
+
+
+def _run_render(args: argparse.Namespace, command: str) -> None:
+    from sli.train.labels import write_review
+
+    if args.count < 1 or args.start < 0:
+        raise _usage("--count must be >= 1 and --start >= 0")
+    columns = _load(args.labels)
+    n = len(columns["label"])
+    index = np.arange(args.start, n)
+    if args.only is not None:
+        want = 1 if args.only == "beep" else 0
+        index = index[columns["label"][index] == want]
+    index = index[: args.count]
+    if len(index) == 0:
+        raise _usage("no situation matches the selection")
+    csv_path = write_review(columns, index, args.out)
+    print(
+        f"wrote {len(index)} situations to {args.out}; edit {csv_path} and run "
+        f"'sli-train label apply {args.labels} {csv_path}'"
+    )
+
+
+def _run_apply(args: argparse.Namespace, command: str) -> None:
+    from sli.train.labels import apply_decisions, read_decisions, save_labels
+
+    columns = _load(args.labels)
+    try:
+        decisions = read_decisions(args.decisions, len(columns["label"]))
+    except DataError as e:
+        raise _usage(str(e)) from None
+    updated, changed = apply_decisions(columns, decisions)
+    out = args.output or args.labels
+    save_labels(out, updated)
+    print(f"applied {len(decisions)} decisions ({changed} labels changed) to {out}")

@@ -1,0 +1,126 @@
+"""The planner by imitation: behaviour cloning from the privileged expert, then DAgger.
+
+Behaviour cloning regresses the planner's deterministic action (the mean head) onto the expert's
+command, in units of each action's range (so v and ω weigh alike), with the mirror
+augmentation. DAgger then drives episodes with the learned planner (the expert drives a step
+with probability beta), labels every visited state with the expert's command, adds them to the
+data set and trains again, so the planner learns to recover from its own mistakes.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sli.models import PlanningConfig, PlanningNet
+from sli.sim.world import World
+from sli.train.arrays import Columns, length
+from sli.train.batches import (
+    decode_sensor,
+    minibatches,
+    mirror_action,
+    mirror_goal,
+    mirror_half,
+    mirror_maps,
+    to_tensors,
+)
+
+PLANNER_KEYS = ("sensor_map", "ped_map", "goal", "action")
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    epochs: int = 6
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+
+
+def planner_inputs(
+    t: dict[str, Tensor], index: np.ndarray, mirror: Tensor
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """(sensor_map, ped_map, goal, action) float32 batches, rows in `mirror` mirrored."""
+    idx = torch.from_numpy(index)
+    sensor = decode_sensor(t["sensor_map"][idx])
+    ped = t["ped_map"][idx].to(torch.float32)
+    goal = t["goal"][idx].clone()
+    action = t["action"][idx].clone()
+    if mirror.any():
+        sensor[mirror] = mirror_maps(sensor[mirror], None)
+        ped[mirror] = mirror_maps(ped[mirror], 2)
+        goal[mirror] = mirror_goal(goal[mirror])
+        action[mirror] = mirror_action(action[mirror])
+    return sensor, ped, goal, action
+
+
+def bc_loss(planner: PlanningNet, sensor, ped, goal, action) -> Tensor:
+    scale = planner.action_high - planner.action_low
+    mean = planner.action_mean(sensor, ped, goal)
+    return (((mean - action) / scale) ** 2).sum(-1).mean()
+
+
+def train_bc(
+    planner: PlanningNet,
+    data: Columns,
+    config: BCConfig,
+    seed: int,
+    log: Callable[[str], None] = lambda s: None,
+) -> list[float]:
+    """Train `planner` in place on `data`; returns the mean loss of every epoch."""
+    t = to_tensors(data, PLANNER_KEYS)
+    n = length(data)
+    rng = np.random.default_rng(seed)
+    optimiser = torch.optim.Adam(
+        planner.parameters(), lr=config.lr, weight_decay=config.weight_decay
+    )
+    planner.train()
+    losses = []
+    for epoch in range(config.epochs):
+        start, total, count = time.monotonic(), 0.0, 0
+        for index in minibatches(n, config.batch_size, rng):
+            batch = planner_inputs(t, index, mirror_half(len(index), rng))
+            loss = bc_loss(planner, *batch)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss) * len(index)
+            count += len(index)
+        losses.append(total / count)
+        rate = count / (time.monotonic() - start)
+        log(f"bc epoch {epoch + 1}/{config.epochs} loss {losses[-1]:.5f} ({rate:.0f} samples/s)")
+    planner.eval()
+    return losses
+
+
+# ----- the learned planner as a driver in collection worker processes -----
+
+
+class PlannerDriver:
+    """Picklable factory: builds the planner from its weights inside a worker process."""
+
+    def __init__(self, planner: PlanningNet):
+        buffer = io.BytesIO()
+        torch.save(planner.state_dict(), buffer)
+        self.weights = buffer.getvalue()
+        self.config = planner.config.to_dict()
+
+    def __call__(self) -> Callable[[World, tuple], tuple[float, float]]:
+        torch.set_num_threads(1)
+        planner = PlanningNet(PlanningConfig.from_dict(self.config))
+        state = torch.load(io.BytesIO(self.weights), weights_only=True)
+        planner.load_state_dict(state)
+        planner.eval()
+
+        @torch.no_grad()
+        def drive(world: World, obs: tuple) -> tuple[float, float]:
+            sensor, ped, goal = (torch.from_numpy(a) for a in obs)
+            a = planner.action_mean(sensor, ped, goal)[0]
+            return float(a[0]), float(a[1])
+
+        return drive

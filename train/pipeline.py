@@ -1,0 +1,234 @@
+"""`sli-train all --out DIR`: the whole training pipeline, resumable stage by stage.
+
+Stages (each writes its result under DIR and is skipped when that result exists, so an
+interrupted run continues where it stopped):
+
+1. collect  data/bc0.npz, data/sli0.npz   expert episodes (both scenarios), oracle labels
+2. bc       ckpt/bc.pt                    behaviour cloning from the expert
+3. dagger   data/bc{r}.npz, data/sli{r}.npz, ckpt/dagger{r}.pt   learned-planner episodes
+4. sl       data/labels.npz, ckpt/imitation.pt, sl_metrics.json  SLI on `sl_samples` labels
+5. export   model_imitation.onnx          sli-export of planner + SLI
+6. ppo      ckpt/ppo.pt, ppo_log.csv, curves.png, model_ppo.onnx  PPO with SLI in the loop
+
+`summary.json` collects class balance, SL metrics, PPO figures and the time of every stage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
+from sli.train import arrays
+from sli.train.collect import TRAIN_SEED_BASE, CollectConfig, collect, episode_jobs
+from sli.train.imitation import BCConfig, PlannerDriver, train_bc
+from sli.train.labels import class_balance, load_labels, save_labels
+from sli.train.ppo import PPOConfig, train_ppo
+from sli.train.progress import Progress, log
+from sli.train.sl import SLConfig, evaluate_sli, split_by_episode, train_sli
+
+SCENARIOS = ("random", "circular")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    arch: str = "compact"
+    seed: int = 0
+    workers: int = 2
+    collect_episodes: int = 100  # per scenario, expert-driven
+    dagger_rounds: int = 2
+    dagger_episodes: int = 40  # per scenario and round
+    dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
+    sl_samples: int = 10_000
+    bc: BCConfig = field(default_factory=BCConfig)
+    dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=3))
+    sl: SLConfig = field(default_factory=SLConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    @classmethod
+    def smoke(cls) -> PipelineConfig:
+        """Minutes on 2 cores: every stage runs, on tiny sizes."""
+        return cls(
+            collect_episodes=2,
+            dagger_rounds=1,
+            dagger_episodes=1,
+            sl_samples=10_000,
+            bc=BCConfig(epochs=1),
+            dagger_bc=BCConfig(epochs=1),
+            sl=SLConfig(epochs=3),
+            ppo=PPOConfig.smoke(),
+        )
+
+
+def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
+    (out / "data").mkdir(parents=True, exist_ok=True)
+    (out / "ckpt").mkdir(exist_ok=True)
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    summary["command"] = command
+    summary["config"] = _jsonable(dataclasses.asdict(config))
+    torch.manual_seed(config.seed)
+
+    def stage(name: str, done: Path, fn) -> None:
+        if done.exists():
+            log(f"[{name}] done already ({done.name}), skipped")
+            return
+        log(f"[{name}] starting")
+        start = time.monotonic()
+        result = fn()
+        summary.setdefault("stages", {})[name] = {"seconds": round(time.monotonic() - start, 1)}
+        if result:
+            summary[name] = result
+        _write_json(summary_path, summary)
+        log(f"[{name}] finished in {time.monotonic() - start:.0f} s")
+
+    collect_cfg = CollectConfig()
+    stage("collect", out / "data/sli0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
+    stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
+    previous = out / "ckpt/bc.pt"
+    for r in range(1, config.dagger_rounds + 1):
+        dagger_cfg = dataclasses.replace(collect_cfg, expert_prob=config.dagger_beta)
+        stage(
+            f"dagger{r}",
+            out / f"ckpt/dagger{r}.pt",
+            lambda r=r, prev=previous, c=dagger_cfg: _dagger(out, r, prev, config, c, command),
+        )
+        previous = out / f"ckpt/dagger{r}.pt"
+    stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, config, command))
+    stage(
+        "export",
+        out / "model_imitation.onnx",
+        lambda: _export(out / "ckpt/imitation.pt", out / "model_imitation.onnx"),
+    )
+    stage("ppo", out / "ckpt/ppo.pt", lambda: _ppo(out, config, command))
+    stage(
+        "export_ppo",
+        out / "model_ppo.onnx",
+        lambda: _export(out / "ckpt/ppo.pt", out / "model_ppo.onnx"),
+    )
+    return summary
+
+
+def _collect(out: Path, r: int, config: PipelineConfig, cfg: CollectConfig, driver) -> dict:
+    episodes = config.collect_episodes if r == 0 else config.dagger_episodes
+    base = TRAIN_SEED_BASE + 100_000 * r
+    jobs = episode_jobs(SCENARIOS, episodes, base)
+    bar = Progress(f"collect round {r}", len(jobs))
+    bc, sli, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
+    arrays.save(out / f"data/bc{r}.npz", bc)
+    save_labels(out / f"data/sli{r}.npz", sli)
+    result = {
+        "episodes": len(jobs),
+        "planner_samples": len(bc["action"]),
+        "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
+        "labels": class_balance(sli),
+    }
+    log(f"collect round {r}: {result}")
+    return result
+
+
+def _planner_data(out: Path, rounds: int) -> arrays.Columns:
+    return arrays.concat([arrays.load(out / f"data/bc{r}.npz", {}) for r in range(rounds + 1)])
+
+
+def _bc(out: Path, config: PipelineConfig, command: str) -> dict:
+    planner, interaction = build_networks(config.arch, config.seed)
+    torch.manual_seed(config.seed)
+    losses = train_bc(planner, _planner_data(out, 0), config.bc, config.seed, log)
+    metrics = {"bc_loss": losses[-1]}
+    save_checkpoint(
+        out / "ckpt/bc.pt", planner, interaction, make_provenance(command, config.seed, metrics)
+    )
+    return {"loss": losses}
+
+
+def _dagger(
+    out: Path, r: int, previous: Path, config: PipelineConfig, cfg: CollectConfig, command: str
+) -> dict:
+    ckpt = load_checkpoint(previous)
+    result = _collect(out, r, config, cfg, PlannerDriver(ckpt.planner))
+    planner = ckpt.planner
+    losses = train_bc(planner, _planner_data(out, r), config.dagger_bc, config.seed + r, log)
+    metrics = {"bc_loss": losses[-1]}
+    save_checkpoint(
+        out / f"ckpt/dagger{r}.pt",
+        planner,
+        ckpt.interaction,
+        make_provenance(command, config.seed, metrics),
+    )
+    return {**result, "loss": losses}
+
+
+def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> dict:
+    parts = sorted((out / "data").glob("sli[0-9]*.npz"))
+    labels = arrays.concat([load_labels(p) for p in parts])
+    n = len(labels["label"])
+    if n > config.sl_samples:
+        keep = np.sort(np.random.default_rng(config.seed).permutation(n)[: config.sl_samples])
+        labels = arrays.take(labels, keep)
+    save_labels(out / "data/labels.npz", labels)
+    balance = class_balance(labels)
+    log(f"labels: {balance}")
+    train, test = split_by_episode(labels, config.sl.held_out, config.seed)
+    ckpt = load_checkpoint(planner_ckpt)
+    _, interaction = build_networks(config.arch, config.seed + 1)
+    torch.manual_seed(config.seed)
+    start = time.monotonic()
+    losses = train_sli(interaction, train, config.sl, config.seed, log)
+    elapsed = time.monotonic() - start
+    metrics = {
+        "train": evaluate_sli(interaction, train, config.sl.threshold),
+        "test": evaluate_sli(interaction, test, config.sl.threshold),
+        "samples_per_s": len(train["label"]) * config.sl.epochs / elapsed,
+        "final_loss": losses[-1],
+        "first_loss": losses[0],
+    }
+    log(f"sl held-out: {metrics['test']}")
+    _write_json(out / "sl_metrics.json", {"balance": balance, **metrics})
+    flat = {f"sli_test_{k}": float(v) for k, v in metrics["test"].items()}
+    save_checkpoint(
+        out / "ckpt/imitation.pt",
+        ckpt.planner,
+        interaction,
+        make_provenance(command, config.seed, flat),
+    )
+    return {"balance": balance, **metrics}
+
+
+def _ppo(out: Path, config: PipelineConfig, command: str) -> dict:
+    return train_ppo(
+        out / "ckpt/imitation.pt", out, config.ppo, config.seed, config.workers, command
+    )
+
+
+def _export(checkpoint: Path, onnx: Path) -> dict:
+    cmd = [sys.executable, "-m", "sli.export.cli", str(checkpoint), "-o", str(onnx)]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"sli-export failed: {done.stderr.strip() or done.stdout.strip()}")
+    return {"onnx": str(onnx), "bytes": onnx.stat().st_size}
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
+
+
+def _write_json(path: Path, document: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(_jsonable(document), indent=1) + "\n")
+    os.replace(tmp, path)

@@ -1,0 +1,298 @@
+"""PPO fine-tuning of the planner with the SLI interaction module in the loop.
+
+The planner starts from the imitation checkpoint. Every step, the interaction module (frozen)
+sees the pedestrian map and the command the planner is about to execute and decides whether the
+robot beeps; the simulated pedestrians react to the beep (ERVO), so the planner learns to drive
+with a robot that beeps (the paper's set-up). Rewards are scaled by `reward_scale` for the value
+regression only (the optimum does not change). Episode timeouts end an episode like any outcome
+(the paper's 200-step episodes).
+
+Actor (trunk, mean head, log-std) and critic (value head) have their own learning rates; the
+first `value_warmup` iterations train the critic only, so the imitation policy is not pulled
+around by an untrained value function. The state (weights, optimiser, counters) is saved every
+iteration in `ppo_state.pt`; a rerun resumes from it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sli.models import load_checkpoint, make_provenance, save_checkpoint
+from sli.train.curves import write_curves
+from sli.train.envs import EnvConfig, VecEnv
+from sli.train.progress import log
+
+CSV_FIELDS = (
+    "iteration",
+    "env_steps",
+    "episodes",
+    "mean_return",
+    "success_rate",
+    "ped_collision_rate",
+    "obs_collision_rate",
+    "timeout_rate",
+    "beep_rate",
+    "policy_loss",
+    "value_loss",
+    "approx_kl",
+    "env_steps_per_s",
+    "wall_s",
+)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    iterations: int = 150
+    n_envs: int = 8
+    n_steps: int = 256  # per environment and iteration: 2048 transitions (the paper's buffer)
+    epochs: int = 4
+    minibatch: int = 256
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    actor_lr: float = 5e-5
+    critic_lr: float = 1e-3
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    reward_scale: float = 0.01
+    value_warmup: int = 3  # iterations that train the critic only
+    init_std: tuple[float, float] = (0.08, 0.2)  # exploration std of (v, ω) at the start
+    beep_threshold: float = 0.5
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+    @classmethod
+    def smoke(cls) -> PPOConfig:
+        return cls(iterations=2, n_envs=4, n_steps=32, epochs=1, minibatch=64, value_warmup=1)
+
+
+def _state_bytes(obj) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def train_ppo(
+    init_checkpoint: Path, out: Path, config: PPOConfig, seed: int, workers: int, command: str
+) -> dict:
+    """Fine-tune; writes out/ckpt/ppo.pt, out/ppo_log.csv, out/curves.png. Returns figures."""
+    ckpt = load_checkpoint(init_checkpoint)
+    planner, interaction = ckpt.planner, ckpt.interaction
+    interaction.eval().requires_grad_(False)
+    with torch.no_grad():
+        planner.log_std.copy_(torch.log(torch.tensor(config.init_std)))
+    value_params = list(planner.value_head.parameters())
+    actor_params = [p for n, p in planner.named_parameters() if not n.startswith("value_head.")]
+    actor_opt = torch.optim.Adam(actor_params, lr=config.actor_lr)
+    critic_opt = torch.optim.Adam(value_params, lr=config.critic_lr)
+    state_path, csv_path = out / "ckpt/ppo_state.pt", out / "ppo_log.csv"
+    iteration, env_steps, episodes, starts = 0, 0, 0, [0] * config.n_envs
+    rng = np.random.default_rng(seed + 17)
+    if state_path.exists():
+        state = torch.load(state_path, weights_only=True)
+        planner.load_state_dict(state["planner"])
+        actor_opt.load_state_dict(state["actor_opt"])
+        critic_opt.load_state_dict(state["critic_opt"])
+        iteration, env_steps, episodes = state["iteration"], state["env_steps"], state["episodes"]
+        starts = list(state["starts"])
+        rng = np.random.default_rng([seed + 17, iteration])
+        log(f"ppo: resuming at iteration {iteration} ({env_steps} env steps)")
+    torch.manual_seed(seed + iteration)
+    envs = VecEnv(config.env, config.n_envs, workers, starts)
+    rows = _read_rows(csv_path, iteration)
+    low, high = planner.action_low, planner.action_high
+    try:
+        obs = envs.observe()
+        while iteration < config.iterations:
+            start = time.monotonic()
+            batch, finished, obs = _rollout(planner, interaction, envs, obs, config, low, high)
+            rollout_s = time.monotonic() - start
+            critic_only = iteration < config.value_warmup
+            losses = _update(planner, actor_opt, critic_opt, batch, config, rng, critic_only)
+            iteration += 1
+            env_steps += config.n_envs * config.n_steps
+            episodes += len(finished)
+            row = _row(
+                iteration, env_steps, episodes, finished, batch, losses, config, rollout_s, start
+            )
+            rows.append(row)
+            _write_rows(csv_path, rows)
+            torch.save(
+                {
+                    "planner": planner.state_dict(),
+                    "actor_opt": actor_opt.state_dict(),
+                    "critic_opt": critic_opt.state_dict(),
+                    "iteration": iteration,
+                    "env_steps": env_steps,
+                    "episodes": episodes,
+                    "starts": torch.tensor(envs.episodes),
+                },
+                state_path.with_suffix(".tmp"),
+            )
+            os.replace(state_path.with_suffix(".tmp"), state_path)
+            log(
+                f"ppo {iteration}/{config.iterations} steps {env_steps} "
+                f"return {row['mean_return']} "
+                f"success {row['success_rate']} beep {row['beep_rate']} "
+                f"({row['env_steps_per_s']} env steps/s)"
+            )
+    finally:
+        envs.close()
+    write_curves(csv_path, out / "curves.png")
+    metrics = {"ppo_iterations": float(iteration), "ppo_env_steps": float(env_steps)}
+    save_checkpoint(
+        out / "ckpt/ppo.pt", planner, interaction, make_provenance(command, seed, metrics)
+    )
+    last = rows[-10:]
+    return {
+        "iterations": iteration,
+        "env_steps": env_steps,
+        "episodes": episodes,
+        "env_steps_per_s": float(np.mean([float(r["env_steps_per_s"]) for r in rows]))
+        if rows
+        else 0.0,
+        "last_success_rate": _mean_field(last, "success_rate"),
+        "first_success_rate": _mean_field(rows[:10], "success_rate"),
+    }
+
+
+def _mean_field(rows: list[dict], key: str) -> float | None:
+    values = [float(r[key]) for r in rows if r[key] not in ("", "nan")]
+    return float(np.mean(values)) if values else None
+
+
+@torch.no_grad()
+def _rollout(planner, interaction, envs: VecEnv, obs, config: PPOConfig, low, high):
+    n, T = config.n_envs, config.n_steps
+    sensors = np.empty((T, *obs[0].shape), np.float32)
+    peds = np.empty((T, *obs[1].shape), np.float32)
+    goals = np.empty((T, *obs[2].shape), np.float32)
+    actions = np.empty((T, n, 2), np.float32)
+    logps = np.empty((T, n), np.float32)
+    values = np.empty((T + 1, n), np.float32)
+    rewards = np.empty((T, n), np.float32)
+    dones = np.empty((T, n), np.float32)
+    beeps = np.empty((T, n), bool)
+    finished = []
+    for t in range(T):
+        sensors[t], peds[t], goals[t] = obs
+        s, p, g = (torch.from_numpy(a) for a in obs)
+        dist, value = planner.distribution(s, p, g)
+        a = dist.sample()
+        logps[t] = dist.log_prob(a).sum(-1).numpy()
+        values[t] = value.numpy()
+        actions[t] = a.numpy()
+        executed = torch.max(torch.min(a, high), low)
+        beep = interaction.beep_probability(p, executed)[:, 0] >= config.beep_threshold
+        beeps[t] = beep.numpy()
+        obs, r, infos = envs.step(executed.numpy(), beeps[t])
+        rewards[t] = r
+        dones[t] = [info is not None for info in infos]
+        finished.extend(info for info in infos if info is not None)
+    s, p, g = (torch.from_numpy(a) for a in obs)
+    values[T] = planner(s, p, g)[1].numpy()
+    advantages = np.zeros((T, n), np.float32)
+    last = np.zeros(n, np.float32)
+    scaled = rewards * config.reward_scale
+    for t in reversed(range(T)):
+        keep = 1.0 - dones[t]
+        delta = scaled[t] + config.gamma * values[t + 1] * keep - values[t]
+        last = delta + config.gamma * config.gae_lambda * keep * last
+        advantages[t] = last
+    returns = advantages + values[:T]
+    flat = lambda a: torch.from_numpy(a.reshape(T * n, *a.shape[2:]))  # noqa: E731
+    batch = {
+        "sensor": flat(sensors),
+        "ped": flat(peds),
+        "goal": flat(goals),
+        "action": flat(actions),
+        "logp": flat(logps),
+        "adv": flat(advantages),
+        "ret": flat(returns),
+        "beep_rate": float(beeps.mean()),
+    }
+    return batch, finished, obs
+
+
+def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, critic_only: bool):
+    planner.train()
+    n = len(batch["adv"])
+    adv = batch["adv"]
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    stats = {"policy_loss": [], "value_loss": [], "approx_kl": []}
+    for _ in range(config.epochs):
+        for index in np.array_split(rng.permutation(n), max(1, n // config.minibatch)):
+            idx = torch.from_numpy(index)
+            logp, entropy, value = planner.evaluate_actions(
+                batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx], batch["action"][idx]
+            )
+            ratio = torch.exp(logp - batch["logp"][idx])
+            a = adv[idx]
+            policy_loss = -torch.min(
+                ratio * a, ratio.clamp(1 - config.clip, 1 + config.clip) * a
+            ).mean()
+            value_loss = ((value - batch["ret"][idx]) ** 2).mean()
+            loss = config.value_coef * value_loss
+            if not critic_only:
+                loss = loss + policy_loss - config.entropy_coef * entropy.mean()
+            actor_opt.zero_grad()
+            critic_opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(planner.parameters(), 0.5)
+            critic_opt.step()
+            if not critic_only:
+                actor_opt.step()
+            stats["policy_loss"].append(float(policy_loss))
+            stats["value_loss"].append(float(value_loss))
+            stats["approx_kl"].append(float((batch["logp"][idx] - logp).mean()))
+    planner.eval()
+    return {k: float(np.mean(v)) for k, v in stats.items()}
+
+
+def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollout_s, start) -> dict:
+    def rate(outcome: str) -> str:
+        if not finished:
+            return "nan"
+        return f"{sum(f['outcome'] == outcome for f in finished) / len(finished):.4f}"
+
+    mean_return = np.mean([f["return"] for f in finished]) if finished else math.nan
+    return {
+        "iteration": iteration,
+        "env_steps": env_steps,
+        "episodes": episodes,
+        "mean_return": f"{mean_return:.2f}",
+        "success_rate": rate("success"),
+        "ped_collision_rate": rate("ped_collision"),
+        "obs_collision_rate": rate("obs_collision"),
+        "timeout_rate": rate("timeout"),
+        "beep_rate": f"{batch['beep_rate']:.4f}",
+        "policy_loss": f"{losses['policy_loss']:.5f}",
+        "value_loss": f"{losses['value_loss']:.5f}",
+        "approx_kl": f"{losses['approx_kl']:.5f}",
+        "env_steps_per_s": f"{config.n_envs * config.n_steps / rollout_s:.1f}",
+        "wall_s": f"{time.monotonic() - start:.1f}",
+    }
+
+
+def _read_rows(path: Path, upto: int) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [r for r in csv.DictReader(f) if int(r["iteration"]) <= upto]
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
