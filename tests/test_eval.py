@@ -1,0 +1,111 @@
+"""The episode runner and parallel evaluation behind `sli-eval` (and training)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from sli.runtime.interaction import parse_interaction
+from sli.sim.metrics import EpisodeRecord
+from sli.sim.params import SimParams
+from sli.sim.scenarios import custom_world
+from sli.train.evaluate import (
+    ExpertPolicy,
+    decide_beep,
+    evaluate,
+    results_json,
+    run_episode,
+    run_world,
+    write_json,
+)
+
+SHORT = SimParams(max_steps=60)
+
+
+def straight_ahead(world):
+    return 0.6, 0.0, None
+
+
+def test_run_episode_is_reproducible_and_counts_beeps():
+    a = run_episode("random", 3, SHORT, ExpertPolicy(), "fd:1.5")
+    b = run_episode("random", 3, SHORT, ExpertPolicy(), parse_interaction("fd:1.5"))
+    assert isinstance(a, EpisodeRecord) and a == b
+    assert a.seed == 3 and a.scenario == "random" and 0 < a.steps <= 60
+    assert 0 <= a.beep_steps <= a.steps
+
+
+def test_any_planner_callable_drives_the_robot():
+    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0))
+    record = run_world(world, straight_ahead, "none")
+    assert record.outcome == "success" and record.beep_steps == 0
+
+
+def test_decide_beep_rules():
+    world = custom_world((0.0, 0.0, 0.0), (9.0, 0.0), ped_pos=[(0.8, 0.0)])
+    assert not decide_beep(parse_interaction("none"), world, None)
+    assert decide_beep(parse_interaction("fd:1.0"), world, None)
+    assert not decide_beep(parse_interaction("fd:0.5"), world, None)
+    # FDV: the pedestrian stands still, so it is not faster than 0.3 m/s towards the robot.
+    assert not decide_beep(parse_interaction("fdv:1.0,0.3"), world, None)
+    sli = parse_interaction("sli")
+    assert decide_beep(sli, world, 0.7) and not decide_beep(sli, world, 0.2)
+    with pytest.raises(ValueError, match="beep probability"):
+        decide_beep(sli, world, None)
+
+
+def test_fdv_beeps_for_an_approaching_pedestrian():
+    world = custom_world(
+        (0.0, 0.0, 0.0),
+        (9.0, 0.0),
+        ped_pos=[(1.6, 0.0)],
+        ped_goals=[(-5.0, 0.0)],
+        params=SimParams(ped_sees_robot=False),
+    )
+    rule = parse_interaction("fdv:1.0,0.3")
+    beeps = []
+    for _ in range(8):
+        world.step(0.0, 0.0)
+        beeps.append(decide_beep(rule, world, None))
+    assert not beeps[0] and any(beeps)  # beeps once it is within 1 m, not before
+
+
+def test_results_do_not_depend_on_the_number_of_workers():
+    serial = list(evaluate("circular", 6, 10, SHORT, ExpertPolicy, "fd:1.0", workers=1))
+    parallel = list(evaluate("circular", 6, 10, SHORT, ExpertPolicy, "fd:1.0", workers=2))
+    assert serial == parallel
+    assert [r.seed for r in serial] == list(range(10, 16))
+
+
+def test_results_json_and_atomic_write(tmp_path):
+    records = [run_episode("circular", s, SHORT, ExpertPolicy(), "none") for s in (0, 1)]
+    doc = results_json(records, {"scenario": "circular"})
+    assert set(doc) == {"aggregate", "episodes", "config"}
+    assert [e["index"] for e in doc["episodes"]] == [0, 1]
+    path = tmp_path / "out.json"
+    write_json(path, doc)
+    assert json.loads(path.read_text()) == doc
+    with pytest.raises(ValueError, match="cannot write"):
+        write_json(tmp_path / "no" / "out.json", doc)
+    bad = dataclasses.replace(records[0], time=float("nan"))
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "nan.json", results_json([bad], {}))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_beeping_makes_pedestrians_give_way():
+    # A pedestrian stands in the way; beeping moves it, silence leaves the robot stuck behind.
+    outcomes = {}
+    for rule in ("none", "fd:1.0"):
+        world = custom_world(
+            (0.0, 0.0, 0.0),
+            (3.0, 0.0),
+            ped_pos=[(1.5, 0.0)],
+            params=dataclasses.replace(SHORT, max_steps=80),
+        )
+        outcomes[rule] = run_world(world, ExpertPolicy(), rule)
+    assert outcomes["fd:1.0"].outcome == "success"
+    assert outcomes["fd:1.0"].beep_steps > 0
+    assert outcomes["none"].beep_steps == 0
+    assert outcomes["fd:1.0"].time < outcomes["none"].time or outcomes["none"].outcome != "success"
+    assert np.isfinite(outcomes["none"].path_length)
