@@ -1,0 +1,68 @@
+"""Laser faults while `sli-runtime --robot kobuki` drives the digital twin.
+
+Latencies are measured on the base-control frames the emulated Kobuki received (host stamps):
+- stall: the runtime stops when the newest scan is older than the 0.2 s scan timeout; the zero
+  command must come within 100 ms of that moment (the newest scan's step-0 time + 0.2 s);
+- unplug: zero within 100 ms of the port vanishing; after replug the driver reconnects and the
+  robot drives again within 2 s.
+"""
+
+from __future__ import annotations
+
+import time
+
+from e2e_emulated import open_field_twin, report, runtime_on_twin, wait_for
+
+from sli.drivers.kobuki.codec import BaseControl
+
+SCAN_TIMEOUT_S = 0.2  # the supervisor's default, the runtime runs with it
+STOP_WITHIN_S = 0.1
+DRIVE_AGAIN_WITHIN_S = 2.0
+
+
+def test_laser_stall_and_unplug_stop_the_base_and_it_recovers(tmp_path):
+    twin = open_field_twin(tmp_path)
+    laser = twin.hokuyo
+    with runtime_on_twin(twin, "--duration", "50") as run:
+        run.wait_driving(timeout=20)
+
+        # --- stall: the sensor goes silent for 1 s
+        stall_at = time.monotonic_ns()
+        laser.stall(1.0)
+        newest = laser.scans[-1]  # the last scan that went out before the stall
+        stale_at = newest.step0_ns + int(SCAN_TIMEOUT_S * 1e9)
+        zero = run.latency_to(stall_at, moving=False, timeout=2.0)
+        after_stale = zero - (stale_at - stall_at) / 1e9
+        report("laser stall: zero command after the scan went stale", after_stale)
+        assert -0.01 <= after_stale <= STOP_WITHIN_S
+        wait_for(lambda: run.stop_events("stop_started", "scan_stale"), 2, "scan_stale event")
+        stall_end = stall_at + 1_000_000_000
+        wait_for(lambda: time.monotonic_ns() > stall_end, 2, "the end of the stall")
+        again = run.latency_to(stall_end, moving=True, timeout=5.0)
+        report("laser stall: driving again after the sensor spoke again", again)
+        assert again <= DRIVE_AGAIN_WITHIN_S
+
+        # --- unplug for 1 s, then replug
+        run.wait_driving(timeout=5)
+        unplug_at = time.monotonic_ns()
+        laser.unplug()
+        zero = run.latency_to(unplug_at, moving=False, timeout=2.0)
+        report("laser unplug: zero command after the port vanished", zero)
+        assert zero <= STOP_WITHIN_S
+        reason = "device_disconnected:hokuyo"
+        wait_for(lambda: run.stop_events("stop_started", reason), 2, "device_disconnected")
+        time.sleep(1.0)
+        assert not any(c.speed for t, c in run.base_commands() if t > unplug_at + 0.1e9)
+        replug_at = time.monotonic_ns()
+        laser.replug()
+        wait_for(lambda: any(s.sent_ns > replug_at for s in laser.scans), 3, "a new scan")
+        streaming = next(s.sent_ns for s in laser.scans if s.sent_ns > replug_at)
+        report("laser replug: streaming again", (streaming - replug_at) / 1e9)
+        again = run.latency_to(replug_at, moving=True, timeout=5.0)
+        report("laser replug: driving again", again)
+        assert again <= DRIVE_AGAIN_WITHIN_S
+        wait_for(lambda: run.stop_events("stop_cleared", reason), 2, "the stop to clear")
+
+        code, err = run.terminate()
+        assert code == 0, err
+        assert run.base_commands()[-1][1] == BaseControl(0, 0)
