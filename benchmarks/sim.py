@@ -1,0 +1,102 @@
+"""Simulator speed: control steps per second on one core, and a 500-episode `sli-eval`.
+
+One core (the process is pinned to one CPU), random scenario (8 pedestrians, 4 obstacles), laser
+scan and tracker report every control step, the robot driven by a cheap go-to-goal controller so
+the figure is the simulator's own cost. Then the expert planner's cost per call, then the wall
+time of `sli-eval --episodes 500 --workers 2` (random, expert, no interaction).
+Last line, exactly: steps_per_s=<median over trials>.
+
+    .venv/bin/python benchmarks/sim.py [--trials 7] [--steps 1000] [--eval-episodes 500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from sli.sim.expert import ExpertPlanner
+from sli.sim.scenarios import make_world
+
+
+def go_to_goal(world) -> tuple[float, float]:
+    x, y, yaw = world.robot[:3]
+    bearing = math.atan2(world.goal[1] - y, world.goal[0] - x) - yaw
+    bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+    return 0.6 * max(0.0, math.cos(bearing)), 1.5 * bearing
+
+
+def sim_trial(steps: int, seed: int) -> tuple[float, np.ndarray]:
+    """Steps per second over `steps` control steps, and each step's duration (s)."""
+    world = make_world("random", seed)
+    durations = np.empty(steps)
+    for k in range(steps):
+        if world.done:
+            seed += 1
+            world = make_world("random", seed)
+        t0 = time.perf_counter()
+        world.step(*go_to_goal(world))
+        world.scan()
+        world.tracks()
+        durations[k] = time.perf_counter() - t0
+    return steps / durations.sum(), durations
+
+
+def expert_cost(calls: int) -> np.ndarray:
+    expert, world = ExpertPlanner(), make_world("random", 0)
+    out = np.empty(calls)
+    for k in range(calls):
+        if world.done:
+            world = make_world("random", k)
+        t0 = time.perf_counter()
+        v, omega = expert.act(world)
+        out[k] = time.perf_counter() - t0
+        world.step(v, omega)
+    return out
+
+
+def eval_time(episodes: int) -> float:
+    cmd = [sys.executable, "-m", "sli.train.eval_cli", "--planner", "expert"]
+    cmd += ["--scenario", "random", "--episodes", str(episodes), "--workers", "2"]
+    t0 = time.monotonic()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.monotonic() - t0
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--trials", type=int, default=7)
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--eval-episodes", type=int, default=500, help="0 skips the sli-eval timing")
+    args = p.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    sim_trial(100, 999)  # warm-up
+    rates, all_durations = [], []
+    for trial in range(args.trials):
+        rate, durations = sim_trial(args.steps, 100 * trial)
+        rates.append(rate)
+        all_durations.append(durations)
+    d = np.concatenate(all_durations) * 1e6
+    print(
+        f"sim step (world.step + scan + tracks): median {np.median(d):.0f} us, "
+        f"p99 {np.percentile(d, 99):.0f} us over {len(d)} steps"
+    )
+    print(f"steps/s per trial: {', '.join(f'{r:.0f}' for r in rates)}")
+    e = expert_cost(500) * 1e6
+    print(f"expert act: median {np.median(e):.0f} us, p99 {np.percentile(e, 99):.0f} us")
+    if args.eval_episodes:
+        if hasattr(os, "sched_setaffinity"):  # the evaluation gets all CPUs back
+            os.sched_setaffinity(0, range(os.cpu_count() or 1))
+        seconds = eval_time(args.eval_episodes)
+        print(f"sli-eval {args.eval_episodes} episodes, 2 workers: {seconds:.1f} s")
+    print(f"steps_per_s={np.median(rates):.0f}")
+
+
+if __name__ == "__main__":
+    main()
