@@ -1,7 +1,9 @@
 """Base faults, and garbage on both links, while `sli-runtime --robot kobuki` drives the twin.
 
-- Kobuki unplug: the loop keeps running and reports `device_disconnected:kobuki`; after replug
-  the driver redoes the handshake and the robot drives again within 2 s, its odometry carried on.
+- Kobuki unplug: the loop keeps running, commands zero within 100 ms (seen in its published
+  state: the unplugged base keeps its last command) and reports `device_disconnected:kobuki`;
+  after replug the driver redoes the handshake and the robot drives again within 2 s, its
+  odometry carried on.
 - Garbage bytes, bad checksums and truncated frames on both links: no reconnect of the base, and
   the robot keeps (or is back to) driving.
 """
@@ -23,6 +25,14 @@ def _requests_after(run, t_ns: int) -> list[int]:
     return [
         t for t, c in run.twin.kobuki.received.copy() if t > t_ns and isinstance(c, RequestExtra)
     ]
+
+
+def _zero_state_after(run, t_ns: int) -> int | None:
+    """Loop stamp of the first published state after `t_ns` whose command is zero."""
+    for state in list(run.states):
+        if state["stamp_ns"] > t_ns and state["command"]["v"] == 0.0:
+            return state["stamp_ns"]
+    return None
 
 
 def _longest_stop(run, t_ns: int) -> float:
@@ -49,6 +59,11 @@ def test_base_unplug_garbage_and_bad_checksums_while_driving(tmp_path):
         base.unplug()
         reason = "device_disconnected:kobuki"
         wait_for(lambda: run.stop_events("stop_started", reason), 2, "device_disconnected")
+        # nothing reaches an unplugged base; the loop's own command (its state) drops to zero
+        wait_for(lambda: _zero_state_after(run, unplug_at), 1, "a zero command in the state")
+        zero = (_zero_state_after(run, unplug_at) - unplug_at) / 1e9
+        report("base unplug: the loop commands zero", zero)
+        assert zero <= 0.1
         states_before = len(run.states)
         time.sleep(1.0)
         assert run.proc.poll() is None, "the runtime must keep running without its base"
