@@ -5,7 +5,8 @@ and, every control step, samples a grid of (v, ω) commands, rolls each out over
 through the robot's acceleration limits, predicts the pedestrians at constant velocity, and picks
 the command with the best score:
 
-    score = w_progress · progress towards the goal (until a predicted collision)
+    score = w_progress · (progress towards the goal until a predicted collision
+                         + w_arrival · how early the goal is reached, if it is)
           + w_heading · how well the end pose faces the way to the goal
           − w_ped · closeness to pedestrians − w_obs · closeness to obstacles
           − w_collision · how early a predicted collision comes
@@ -36,6 +37,7 @@ class ExpertConfig:
     ped_comfort: float = 0.5  # m, clearance below this costs
     obs_comfort: float = 0.25  # m
     w_progress: float = 1.0
+    w_arrival: float = 1.0  # bonus for reaching the goal, shrinking with the time it takes
     w_heading: float = 0.15
     w_ped: float = 1.0
     w_obs: float = 0.6
@@ -88,7 +90,10 @@ class ExpertPlanner:
         d = cost_to_go(points)
         best = np.where(safe_until, d, d0).min(axis=1)
         progress = (d0 - best) / (p.v_max * c.horizon)
-        reached = best < p.goal_tolerance
+        # Every rollout that reaches the goal gains the same distance: the sooner, the better.
+        arrives = safe_until & (d < p.goal_tolerance)
+        reached = arrives.any(axis=1)
+        progress += c.w_arrival * np.where(reached, 1.0 - _first(arrives, 0) / self._steps, 0.0)
         # How well the robot faces the way to the goal, at its best moment before any hit.
         ahead = points + c.heading_lookahead * np.stack([np.cos(heading), np.sin(heading)], -1)
         facing = (d - cost_to_go(ahead)) / c.heading_lookahead
