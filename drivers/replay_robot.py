@@ -93,6 +93,13 @@ class ReplayRobot(Robot):
             self._reader.close()
 
     @property
+    def start_ns(self) -> int:
+        """Log time of the recording's first message (on the recording's clock)."""
+        if self._origin_rec is None:
+            raise RobotError("replay not started")
+        return self._origin_rec
+
+    @property
     def truncated(self) -> bool:
         """The recording was cut short (its writer killed, or the file truncated)."""
         return self._reader.truncated

@@ -1,0 +1,241 @@
+"""The replay robot: recorded bytes through the drivers' codecs give what the drivers published."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sli.drivers.base import Odometry, RobotError, Scan
+from sli.drivers.hokuyo.emulator import HokuyoEmulator
+from sli.drivers.kobuki.emulator import KobukiEmulator
+from sli.drivers.record_cli import POLL_S, DeviceSession
+from sli.drivers.recording import Recorder
+from sli.drivers.recording_format import odometry_from_json, scan_from_json
+from sli.drivers.recording_reader import RecordingReader
+from sli.drivers.replay_robot import ReplayRobot
+
+DATA = Path(__file__).parent / "data"
+TURTLEBOT = DATA / "emulated_turtlebot.mcap"
+URG = DATA / "emulated_urg04lx.mcap"
+OLIN = DATA / "olin_urg04lx.mcap"
+STAMP_TOLERANCE_NS = 1_000_000  # replayed TM1 round trips use the taps' stamps (µs later)
+
+
+@dataclass
+class Replayed:
+    """Every distinct reading a replay handed over, stamps back on the recording's clock."""
+
+    scans: list[Scan] = field(default_factory=list)
+    odometry: list[Odometry] = field(default_factory=list)
+    ticks: int = 0
+
+
+def replay_all(path: Path, step_ns: int = 1_000_000) -> tuple[ReplayRobot, Replayed]:
+    robot = ReplayRobot(path)
+    robot.start()
+    out = Replayed()
+    now = 10_000_000_000
+    while not robot.finished():
+        robot.poll(now)
+        scan, odom = robot.scan(), robot.odometry()
+        if scan is not None and (not out.scans or scan is not out.scans[-1]):
+            out.scans.append(scan)
+        if odom is not None and (not out.odometry or odom is not out.odometry[-1]):
+            out.odometry.append(odom)
+        now += step_ns
+        out.ticks += 1
+    shift = robot.start_ns - 10_000_000_000
+    out.scans = [replace(s, stamp_ns=s.stamp_ns + shift) for s in out.scans]
+    out.odometry = [replace(o, stamp_ns=o.stamp_ns + shift) for o in out.odometry]
+    return robot, out
+
+
+def recorded_readings(path: Path) -> tuple[list[Scan], list[Odometry]]:
+    """What the live drivers published, as the recorder wrote it (decoded messages)."""
+    scans, odometry = [], []
+    with RecordingReader(path) as reader:
+        for m in reader.messages():
+            if m.channel.topic == "/scan":
+                scans.append(scan_from_json(json.loads(m.data)))
+            elif m.channel.topic == "/odom":
+                odometry.append(odometry_from_json(json.loads(m.data)))
+    return scans, odometry
+
+
+def assert_replay_matches_recording(path: Path) -> Replayed:
+    live_scans, live_odom = recorded_readings(path)
+    robot, replayed = replay_all(path)
+    robot.close()
+    assert live_scans and replayed.scans
+    stamps = np.array([s.stamp_ns for s in replayed.scans])
+    for live in live_scans:  # every scan the driver published comes back, same data
+        i = int(np.argmin(np.abs(stamps - live.stamp_ns)))
+        assert abs(int(stamps[i]) - live.stamp_ns) <= STAMP_TOLERANCE_NS
+        again = replayed.scans[i]
+        assert np.array_equal(np.isnan(again.ranges), np.isnan(live.ranges))
+        ok = ~np.isnan(live.ranges)
+        assert np.allclose(again.ranges[ok], live.ranges[ok], atol=1e-5)
+        assert np.allclose(again.angles, live.angles, atol=1e-6)
+        assert (again.range_min, again.range_max) == (live.range_min, live.range_max)
+    assert len(replayed.scans) <= len(live_scans) + 1  # the recorder may miss the very last
+    by_stamp = {o.stamp_ns: o for o in replayed.odometry}
+    for live in live_odom:  # same frames, same integer arithmetic: bit-identical odometry
+        assert by_stamp[live.stamp_ns] == live
+    return replayed
+
+
+def test_fixture_of_both_emulators_replays_what_the_drivers_published() -> None:
+    replayed = assert_replay_matches_recording(TURTLEBOT)
+    assert len(replayed.scans) >= 100  # 3 s at 40 Hz
+    assert replayed.scans[0].ranges.shape == (1081,)
+    last = replayed.odometry[-1]
+    assert last.v == pytest.approx(0.2, abs=0.02) and last.omega == pytest.approx(0.4, abs=0.05)
+    assert np.hypot(last.x, last.y) > 0.3  # it drove an arc
+
+
+def test_urg04lx_geometry_comes_from_its_recorded_pp_reply() -> None:
+    replayed = assert_replay_matches_recording(URG)
+    scan = replayed.scans[0]
+    assert scan.ranges.shape == (682,)  # AMIN 44 .. AMAX 725
+    assert scan.angles[0] == pytest.approx((44 - 384) * 2 * np.pi / 1024, abs=1e-6)
+    assert (scan.range_min, scan.range_max) == (0.02, 5.6)
+    assert replayed.odometry == []
+
+
+def test_live_round_trip_over_ptys(tmp_path: Path) -> None:
+    """Record the real drivers against both emulators, then replay: the same readings."""
+    path = tmp_path / "live.mcap"
+    with KobukiEmulator() as kobuki, HokuyoEmulator("UTM-30LX") as hokuyo:
+        recorder = Recorder(path)
+        session = DeviceSession(recorder, kobuki.port, hokuyo.port)
+        session.start(5.0)
+        assert session.kobuki is not None
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            session.kobuki.set_velocity(0.3, -0.5)
+            session.record_readings()
+            time.sleep(POLL_S)
+        session.close()
+        recorder.close()
+    replayed = assert_replay_matches_recording(path)
+    assert len(replayed.scans) >= 40
+    assert replayed.odometry[-1].yaw < -0.1  # turned clockwise
+
+
+def test_real_clock_replays_at_recorded_timing() -> None:
+    robot = ReplayRobot(TURTLEBOT)
+    robot.start()
+    start = time.monotonic_ns()
+    seen: list[Scan] = []
+    ages = []
+    while time.monotonic_ns() - start < 1_000_000_000:
+        now = time.monotonic_ns()
+        robot.poll(now)
+        scan = robot.scan()
+        if scan is not None and (not seen or scan is not seen[-1]):
+            seen.append(scan)
+            ages.append(now - scan.stamp_ns)
+        time.sleep(0.005)
+    elapsed = robot.position_s()
+    robot.close()
+    assert elapsed == pytest.approx(1.0, abs=0.05)
+    assert not robot.finished()
+    # The first scans come after the set-up (~0.3 s), then 40 Hz: a good 25 in the first second.
+    assert 15 <= len(seen) <= 42
+    assert all(0 <= age < 100_000_000 for age in ages)  # stamped on our clock, never ahead
+
+
+def test_virtual_clock_runs_as_fast_as_the_loop_ticks() -> None:
+    robot = ReplayRobot(TURTLEBOT)
+    robot.start()
+    period = 1_000_000_000 // 60
+    t, ticks = 0, 0
+    wall = time.perf_counter()
+    while not robot.finished():
+        robot.poll(t)
+        robot.scan()
+        robot.odometry()
+        robot.set_velocity(0.1, 0.0)
+        t += period
+        ticks += 1
+    wall = time.perf_counter() - wall
+    assert ticks == pytest.approx(3.05 * 60, abs=10)  # the recording's length in loop ticks
+    assert wall < 2.0  # much faster than the 3 s it lasted
+    assert len(robot.commands) == ticks and robot.commands[-1][1:] == (0.1, 0.0)
+    assert robot.tracks() is None
+    names = [d.name for d in robot.devices()]
+    assert names == ["kobuki", "hokuyo", "replay"]
+    assert robot.errors()["kobuki"]["bad_checksum"] == 0
+    robot.close()
+    robot.close()
+
+
+def test_a_truncated_recording_replays_up_to_the_cut(tmp_path: Path) -> None:
+    data = TURTLEBOT.read_bytes()
+    _, whole = replay_all(TURTLEBOT)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    robot, part = replay_all(cut)
+    assert robot.finished() and robot.truncated
+    assert "cut short" in robot.devices()[-1].detail
+    assert 10 <= len(part.scans) < len(whole.scans)
+    for a, b in zip(part.scans, whole.scans, strict=False):
+        assert a.stamp_ns == b.stamp_ns
+        assert np.array_equal(a.ranges, b.ranges, equal_nan=True)
+    assert part.odometry == whole.odometry[: len(part.odometry)]
+
+
+def test_imported_log_replays_its_decoded_scans() -> None:
+    robot, replayed = replay_all(OLIN, step_ns=10_000_000)
+    assert len(replayed.scans) == 178
+    first = replayed.scans[0]
+    assert first.ranges.shape == (512,) and first.range_max == pytest.approx(5.6)
+    assert np.nanmax(first.ranges) <= 5.6 and np.nanmin(first.ranges) >= 0.02
+    assert replayed.odometry == [] and robot.safety().battery_v is None
+    stamps = [s.stamp_ns for s in replayed.scans]
+    assert np.median(np.diff(stamps)) == pytest.approx(0.1e9, rel=0.05)  # 10 Hz as recorded
+
+
+def test_bad_and_empty_recordings_are_refused(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("hello")
+    with pytest.raises(RobotError, match="not an MCAP"):
+        ReplayRobot(junk)
+    empty = tmp_path / "empty.mcap"
+    Recorder(empty, fsync=False).close()
+    robot = ReplayRobot(empty)
+    with pytest.raises(RobotError, match="no messages"):
+        robot.start()
+    robot.close()
+
+
+def test_the_runtime_loop_drives_on_a_replay() -> None:
+    """The real loop (bundled ONNX policy, supervisor, arbiter) on the replay, virtual time."""
+    from sli.runtime.arbiter import BeepArbiter
+    from sli.runtime.cli import bundled_model
+    from sli.runtime.interaction import parse_interaction
+    from sli.runtime.loop import Loop, LoopConfig
+    from sli.runtime.policy import Policy
+    from sli.runtime.safety import SafetyConfig, SafetySupervisor
+    from sli.runtime.timing import VirtualClock
+
+    robot = ReplayRobot(TURTLEBOT)
+    robot.start()
+    loop = Loop(
+        robot,
+        Policy.load(bundled_model()),
+        SafetySupervisor(SafetyConfig(tracks_required=False)),
+        BeepArbiter(0.5, 0.1, 1.0, parse_interaction("none")),
+        VirtualClock(),
+        LoopConfig(rate_hz=60.0, duration_s=3.0, pedestrians="none"),
+    )
+    report = loop.run()
+    robot.close()
+    assert report.ticks == 180
+    assert len(robot.commands) >= 150
+    assert robot.position_s() == pytest.approx(3.0, abs=0.02)
