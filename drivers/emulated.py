@@ -94,10 +94,17 @@ class DigitalTwin:
 
     @classmethod
     def from_scenario(
-        cls, scenario: str = "random", seed: int = 0, params: SimParams | None = None, **links
+        cls,
+        scenario: str = "random",
+        seed: int = 0,
+        params: SimParams | None = None,
+        *,
+        kobuki_link: str | os.PathLike[str] | None = None,
+        hokuyo_link: str | os.PathLike[str] | None = None,
     ) -> DigitalTwin:
         """The twin of one simulator episode (ValueError for a bad scenario or seed)."""
-        return cls(make_world(scenario, seed, params), seed=seed, **links)
+        world = make_world(scenario, seed, params)
+        return cls(world, kobuki_link=kobuki_link, hokuyo_link=hokuyo_link, seed=seed)
 
     # ----- lifecycle -----
 
@@ -158,7 +165,7 @@ class DigitalTwin:
     def _ranges(self, step0_ns: int) -> np.ndarray:
         """Hokuyo range source: the simulated laser from where the robot was at `step0_ns`."""
         with self._lock:
-            self._advance_to(step0_ns)
+            self._advance_to(min(step0_ns, time.monotonic_ns()))  # never ahead of real time
             pose, discs = self._at(step0_ns)
             circles = np.concatenate([self.world.obstacles.circles, discs])
             segments = self.world.obstacles.segments
