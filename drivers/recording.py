@@ -271,6 +271,7 @@ class Recorder:
         self._error: str | None = None
         self._closing = False
         self._poll_s = min(0.05, flush_interval_s / 4)
+        self._device_taps: dict[str, RawTap] = {}
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
 
@@ -294,6 +295,14 @@ class Recorder:
             )
 
         return tap
+
+    def device_tap(self, device: str, direction: str, stamp_ns: int, data: bytes) -> None:
+        """`raw_tap` for several devices in one callable (TurtleBot's `DeviceTap`):
+        `TurtleBot(kobuki_port, hokuyo_port, raw_tap=recorder.device_tap)`."""
+        tap = self._device_taps.get(device)
+        if tap is None:
+            tap = self._device_taps.setdefault(device, self.raw_tap(device))
+        tap(direction, stamp_ns, data)
 
     def write_message(self, topic: str, stamp_ns: int, obj: Any, schema: str | None = None) -> None:
         """A JSON message (telemetry, events). `obj` is encoded here, so the caller may reuse

@@ -127,6 +127,33 @@ def test_live_round_trip_over_ptys(tmp_path: Path) -> None:
     assert replayed.odometry[-1].yaw < -0.1  # turned clockwise
 
 
+def test_turtlebot_recorded_as_the_runtime_does_replays_the_same(tmp_path: Path) -> None:
+    """The runtime's way: one `device_tap` for the TurtleBot, readings written each tick."""
+    from sli.drivers.recording import ReadingsRecorder
+    from sli.drivers.turtlebot import TurtleBot
+
+    path = tmp_path / "runtime.mcap"
+    with KobukiEmulator() as kobuki, HokuyoEmulator("UTM-30LX") as hokuyo:
+        recorder = Recorder(path, metadata={"source": "test"})
+        readings = ReadingsRecorder(recorder)
+        bot = TurtleBot(kobuki.port, hokuyo.port, raw_tap=recorder.device_tap)
+        bot.start()
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            now = time.monotonic_ns()
+            bot.poll(now)
+            bot.set_velocity(0.2, 0.0)
+            readings.update(
+                now, scan=bot.scan(), odometry=bot.odometry(), safety=bot.safety(),
+                devices=bot.devices(),
+            )  # fmt: skip
+            time.sleep(1 / 60)
+        bot.close()
+        recorder.close()
+    replayed = assert_replay_matches_recording(path)
+    assert len(replayed.scans) >= 25 and replayed.odometry[-1].x > 0.05
+
+
 def test_real_clock_replays_at_recorded_timing() -> None:
     robot = ReplayRobot(TURTLEBOT)
     robot.start()
