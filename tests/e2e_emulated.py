@@ -23,6 +23,7 @@ from zenoh_loopback import connected, loopback_endpoint
 
 from sli.drivers.emulated import DigitalTwin
 from sli.drivers.kobuki.codec import BaseControl
+from sli.drivers.kobuki.emulator import KobukiEmulator
 from sli.sim.geometry import Obstacles
 from sli.sim.scenarios import custom_world
 
@@ -44,6 +45,18 @@ def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> None
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(0.005)
+
+
+def settled_base_control(base: KobukiEmulator, quiet_s: float = 0.1) -> BaseControl:
+    """The last base control `base` received, once nothing has come for `quiet_s`: what a
+    closed port wrote last may still be in the pty when its writer is gone."""
+
+    def quiet() -> bool:
+        received = base.received.copy()
+        return not received or time.monotonic_ns() - received[-1][0] > quiet_s * 1e9
+
+    wait_for(quiet, 3.0, "the base's line to go quiet")
+    return base.commands(BaseControl)[-1]
 
 
 @dataclass

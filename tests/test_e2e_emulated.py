@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 
-from e2e_emulated import open_field_twin, runtime_on_twin, wait_for
+from e2e_emulated import open_field_twin, runtime_on_twin, settled_base_control, wait_for
 
 from sli.drivers.kobuki.codec import BaseControl, RequestExtra
 
@@ -35,7 +35,7 @@ def test_runtime_drives_the_twin_reports_and_stops_on_sigterm(tmp_path):
         code, err = run.terminate()
         assert code == 0, err
         assert "Traceback" not in err
-        assert run.base_commands()[-1][1] == BaseControl(0, 0)
+        assert settled_base_control(twin.kobuki) == BaseControl(0, 0)
         # the simulated robot really stops: it decelerates, then stands still
         wait_for(lambda: twin.world.robot[3] == 0.0, 3, "the simulated robot to stand still")
 

@@ -14,7 +14,7 @@ import math
 import random
 import time
 
-from e2e_emulated import open_field_twin, report, runtime_on_twin, wait_for
+from e2e_emulated import open_field_twin, report, runtime_on_twin, settled_base_control, wait_for
 
 from sli.drivers.kobuki.codec import BaseControl, RequestExtra
 
@@ -110,4 +110,4 @@ def test_base_unplug_garbage_and_bad_checksums_while_driving(tmp_path):
 
         code, err = run.terminate()
         assert code == 0, err
-        assert run.base_commands()[-1][1] == BaseControl(0, 0)
+        assert settled_base_control(twin.kobuki) == BaseControl(0, 0)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-from e2e_emulated import open_field_twin, report, runtime_on_twin, wait_for
+from e2e_emulated import open_field_twin, report, runtime_on_twin, settled_base_control, wait_for
 
 from sli.drivers.kobuki.codec import BaseControl
 
@@ -65,4 +65,4 @@ def test_laser_stall_and_unplug_stop_the_base_and_it_recovers(tmp_path):
 
         code, err = run.terminate()
         assert code == 0, err
-        assert run.base_commands()[-1][1] == BaseControl(0, 0)
+        assert settled_base_control(twin.kobuki) == BaseControl(0, 0)

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 import serial
+from e2e_emulated import settled_base_control
 
 from sli.drivers.base import RobotError
 from sli.drivers.hokuyo.emulator import HokuyoEmulator
@@ -83,7 +84,7 @@ def test_start_streams_scans_and_odometry_and_reports_both_devices(devices):
         wait_until(lambda: base.commands(SoundSequence))
     finally:
         bot.close()
-    assert base.commands(BaseControl)[-1] == BaseControl(0, 0)
+    assert settled_base_control(base) == BaseControl(0, 0)
     bot.close()  # a second close is harmless
     with lock:
         seen = {(device, direction) for device, direction, _, _ in taps}
@@ -98,7 +99,7 @@ def test_close_while_driving_sends_zero_and_releases_both_ports(devices):
     bot.set_velocity(0.3, 0.5)
     wait_until(lambda: base.base_control != BaseControl(0, 0))
     bot.close()
-    assert base.base_control == BaseControl(0, 0)
+    assert settled_base_control(base) == BaseControl(0, 0) == base.base_control
     wait_until(lambda: laser.commands[-1] == b"QT")  # the laser was told to stop measuring
     # both ports are free again: another robot can open them at once
     again = TurtleBot(base.port, laser.port)
@@ -134,7 +135,7 @@ def test_laser_that_does_not_stream_fails_start_within_its_timeout(tmp_path, dev
     assert time.monotonic() - t0 < 3.0
     message = str(info.value)
     assert "cannot open" in message and "\n" not in message
-    assert base.commands(BaseControl)[-1] == BaseControl(0, 0)  # the base was let go stopped
+    assert settled_base_control(base) == BaseControl(0, 0)  # the base was let go stopped
 
 
 def test_a_silent_laser_fails_start_too(tmp_path, devices):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+from e2e_emulated import settled_base_control
 from zenoh_loopback import loopback_endpoint
 
 from sli.drivers.kobuki.codec import BaseControl
@@ -47,5 +48,5 @@ def test_laser_that_never_streams(tmp_path):
     missing = tmp_path / "hokuyo"
     with KobukiEmulator(tmp_path / "kobuki") as base:
         result = run_kobuki("--kobuki-port", base.port, "--hokuyo-port", str(missing))
-        assert base.commands(BaseControl)[-1] == BaseControl(0, 0)
+        assert settled_base_control(base) == BaseControl(0, 0)
     assert_one_line_exit_2(result, f"Hokuyo on {missing}: no scan within 5 s", "cannot open")
