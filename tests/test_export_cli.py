@@ -48,7 +48,9 @@ def _base() -> dict:
     return checkpoint_payload(*build_networks("compact", seed=0), make_provenance("pytest", 0))
 
 
-def _mutated(mutate: Callable[[dict], None]) -> Callable[[Path], None]:
+def mutated(mutate: Callable[[dict], None]) -> Callable[[Path], None]:
+    """A writer of a valid compact checkpoint payload changed by `mutate`."""
+
     def write(path: Path) -> None:
         payload = _base()
         mutate(payload)
@@ -62,35 +64,21 @@ class _Exploit:
         return (print, ("this must never run",))
 
 
+# Files that are not usable checkpoints at all; test_export_cli_content.py has the checkpoints
+# whose content is wrong (split so that each file's subprocesses stay quick).
 CASES: dict[str, tuple[Callable[[Path], None] | None, str]] = {
     "missing file": (None, "no such file"),
     "not a checkpoint": (lambda p: p.write_bytes(b"\x00garbage" * 64), "not a checkpoint"),
-    "wrong format tag": (_mutated(lambda d: d.update(format="other")), "wrong format tag"),
+    "malicious pickle": (lambda p: torch.save({"x": _Exploit()}, p), "could run code"),
+    "wrong format tag": (mutated(lambda d: d.update(format="other")), "wrong format tag"),
     "newer version": (
-        _mutated(lambda d: d.update(version=FORMAT_VERSION + 1)),
+        mutated(lambda d: d.update(version=FORMAT_VERSION + 1)),
         "newer than this code reads",
     ),
-    "missing keys": (_mutated(lambda d: d.pop("interaction")), "missing keys: interaction"),
-    "shape mismatch": (
-        _mutated(lambda d: d["planning"]["state_dict"].update({"fc2.weight": torch.zeros(3, 3)})),
-        "planning.fc2.weight has shape [3, 3]",
-    ),
-    "NaN weights": (
-        _mutated(lambda d: d["planning"]["state_dict"]["fc1.bias"].fill_(float("nan"))),
-        "NaN/Inf",
-    ),
-    "Inf weights": (
-        _mutated(lambda d: d["interaction"]["state_dict"]["fc.weight"].fill_(float("inf"))),
-        "NaN/Inf",
-    ),
-    "unknown spec": (_mutated(lambda d: d["obs_spec"].update(version="v2")), "unknown obs spec"),
-    "malicious pickle": (lambda p: torch.save({"x": _Exploit()}, p), "could run code"),
 }
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_bad_checkpoints_are_refused(tmp_path, case):
-    write, message = CASES[case]
+def check_refusal(tmp_path: Path, write: Callable[[Path], None] | None, message: str) -> None:
     ckpt = tmp_path / "bad.pt"
     if write is not None:
         write(ckpt)
@@ -99,3 +87,8 @@ def test_bad_checkpoints_are_refused(tmp_path, case):
     assert_refused(done, tmp_path, keep)
     assert message in done.stderr
     assert "this must never run" not in done.stdout + done.stderr
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_bad_checkpoint_files_are_refused(tmp_path, case):
+    check_refusal(tmp_path, *CASES[case])
