@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import logging
 import os
 import signal
 import sys
+import time
 from contextlib import ExitStack
 from dataclasses import asdict
 from importlib import resources
@@ -38,6 +40,7 @@ from sli.runtime.zenoh_session import (
 )
 
 ROBOTS = ("sim", "kobuki", "replay")
+SHUTDOWN_LINGER_S = 0.2
 SCENARIOS = ("random", "circular")
 
 
@@ -193,6 +196,10 @@ def summary(report: LoopReport) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # Drivers report reconnects and device trouble through logging: one line each on stderr.
+    logging.basicConfig(
+        level=logging.WARNING, format="sli-runtime: %(levelname)s: %(name)s: %(message)s"
+    )
     try:
         return _run(args)
     except (UsageError, PolicyError, GoalError, ZenohConfigError, RobotError) as exc:
@@ -276,6 +283,7 @@ def _stop(robot: Robot, notifier: SdNotifier, telemetry: Any, why: str) -> None:
     notifier.stopping()
     if telemetry is not None:
         telemetry.event("shutdown", reason=why, command=[0.0, 0.0])
+        time.sleep(SHUTDOWN_LINGER_S)  # closing the session at once can drop this last event
 
 
 def _status(loop: Loop, policy: Policy, config: LoopConfig) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """The Kobuki driver over real pseudo-terminals against the device emulator."""
 
 import math
+import os
 import subprocess
 import sys
 import time
@@ -290,3 +291,24 @@ def test_emulator_command_line(tmp_path):
         text=True,
     )
     assert bad.returncode == 2 and "version must look like" in bad.stderr
+
+
+def test_commands_after_close_write_nowhere(tmp_path):
+    """After close() the wake-up pipe's descriptor numbers may be reused by other files: a late
+    command must not write into them."""
+    with KobukiEmulator(link=str(tmp_path / "kobuki")) as emulator:
+        driver = KobukiDriver(emulator.port)
+        driver.start()
+        wake_fd = driver._wake_w  # the number another file will get once it is free
+        driver.close()
+    reused_r, reused_w = os.pipe()
+    os.dup2(reused_w, wake_fd)  # another file now owns that number
+    try:
+        driver.set_velocity(0.1, 0.0)
+        driver.beep()
+        os.set_blocking(reused_r, False)
+        with pytest.raises(BlockingIOError):
+            os.read(reused_r, 16)
+    finally:
+        for fd in {reused_r, reused_w, wake_fd}:
+            os.close(fd)

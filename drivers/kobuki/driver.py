@@ -248,6 +248,7 @@ class KobukiDriver:
             self._thread.join(timeout=2.0)
         os.close(self._wake_r)
         os.close(self._wake_w)
+        self._wake_r = self._wake_w = -1
 
     def __enter__(self) -> KobukiDriver:
         self.start()
@@ -259,6 +260,8 @@ class KobukiDriver:
     # ------------------------------------------------------------------ I/O thread
 
     def _wake(self) -> None:
+        if self._wake_w < 0:  # closed: the descriptor number may belong to another file now
+            return
         with contextlib.suppress(OSError):  # already signalled, or closing
             os.write(self._wake_w, b"x")
 
