@@ -22,12 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from sli.drivers.base import Robot, RobotError
+from sli.drivers.recording import Recorder
+from sli.drivers.recording_format import RecordingError
 from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
 from sli.runtime.policy import Policy, PolicyError
 from sli.runtime.realtime import make_realtime
+from sli.runtime.recording import RunRecorder
 from sli.runtime.safety import SafetyConfig, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.telemetry import Telemetry, check_robot_id
@@ -67,13 +70,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="SCHED_FIFO and CPU pinning if allowed")
     p.add_argument("--cpu", type=int, help="CPU to pin the loop to with --realtime (default: last)")
     p.add_argument("--stats-json", type=Path, metavar="FILE", help="write timing and outcomes")
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="FILE.mcap",
+        help="record raw device bytes, readings, commands and events (never overwrites)",
+    )
     p.add_argument("--quiet", action="store_true", help="no status lines")
 
     sim = p.add_argument_group("simulator (--robot sim)")
     sim.add_argument("--scenario", choices=SCENARIOS, default="random")
     sim.add_argument("--episodes", type=int, metavar="N", help="stop after N episodes")
     sim.add_argument("--seed", type=int, default=0, help="first episode's seed (then +1 each)")
-    sim.add_argument("--fast", action="store_true", help="simulated time, as fast as possible")
+    sim.add_argument(
+        "--fast", action="store_true", help="simulated or replayed time, as fast as possible"
+    )
+
+    replay = p.add_argument_group("replay (--robot replay)")
+    replay.add_argument("--replay", type=Path, metavar="FILE.mcap", help="recording to replay")
 
     nav = p.add_argument_group("navigation")
     nav.add_argument("--goal", metavar="X,Y[,YAW]", help="goal in the odometry frame (m, rad)")
@@ -114,23 +128,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def make_robot(args: argparse.Namespace) -> Robot:
+def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Robot:
     if args.robot == "sim":
         from sli.drivers.sim_robot import SimRobot
 
-        return SimRobot(scenario=args.scenario, seed=args.seed)
+        try:
+            return SimRobot(scenario=args.scenario, seed=args.seed)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.robot == "kobuki":
         from sli.drivers.turtlebot import TurtleBot
 
-        return TurtleBot(kobuki_port=args.kobuki_port, hokuyo_port=args.hokuyo_port)
-    raise UsageError(f"--robot {args.robot} is not available in this build")
+        return TurtleBot(
+            kobuki_port=args.kobuki_port,
+            hokuyo_port=args.hokuyo_port,
+            raw_tap=None if recorder is None else recorder.device_tap,
+        )
+    if args.replay is None:
+        raise UsageError("--robot replay needs --replay FILE.mcap")
+    from sli.drivers.replay_robot import ReplayRobot
+
+    return ReplayRobot(args.replay)
 
 
 def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, SafetyConfig]:
     if args.rate <= 0 or args.rate > 1000:
         raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate:g}")
-    if args.fast and args.robot != "sim":
-        raise UsageError("--fast runs simulated time and needs --robot sim")
+    if args.fast and args.robot == "kobuki":
+        raise UsageError("--fast runs simulated time and needs --robot sim or replay")
+    if args.replay is not None and args.robot != "replay":
+        raise UsageError("--replay FILE needs --robot replay")
     try:
         interaction = parse_interaction(args.interaction)
         arbiter = BeepArbiter(
@@ -138,7 +165,9 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
         )
     except ValueError as exc:
         raise UsageError(f"--interaction: {exc}") from None
-    pedestrians = args.pedestrians or ("sim" if args.robot == "sim" else "zenoh")
+    pedestrians = (
+        args.pedestrians or {"sim": "sim", "kobuki": "zenoh", "replay": "none"}[args.robot]
+    )
     if pedestrians == "sim" and args.robot != "sim":
         raise UsageError("--pedestrians sim needs --robot sim")
     try:
@@ -202,7 +231,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return _run(args)
-    except (UsageError, PolicyError, GoalError, ZenohConfigError, RobotError) as exc:
+    except (
+        UsageError,
+        PolicyError,
+        GoalError,
+        ZenohConfigError,
+        RobotError,
+        RecordingError,
+    ) as exc:
         print(f"sli-runtime: {exc}", file=sys.stderr)
         return 2
 
@@ -234,9 +270,12 @@ def _run(args: argparse.Namespace) -> int:
                     own_session=True,
                 )
             )
-        robot = make_robot(args)
+        recorder = None
+        if args.record is not None:
+            recorder = stack.enter_context(_open_recorder(args, policy))
+        robot = make_robot(args, recorder)
         robot.start()
-        stack.callback(robot.close)
+        stack.callback(robot.close)  # closes before the recorder: the last device bytes get in
         loop = Loop(
             robot,
             policy,
@@ -247,6 +286,7 @@ def _run(args: argparse.Namespace) -> int:
             goal=goal,
             telemetry=telemetry,
             notifier=notifier,
+            recorder=None if recorder is None else RunRecorder(recorder),
         )
         loops.append(loop)
         stops: list[str] = []
@@ -275,6 +315,15 @@ def _run(args: argparse.Namespace) -> int:
     if args.stats_json:
         _write_json(args.stats_json, asdict(report))
     return 0
+
+
+def _open_recorder(args: argparse.Namespace, policy: Policy) -> Recorder:
+    metadata = {
+        "command": " ".join(sys.argv),
+        "robot": args.robot,
+        "model_sha256": policy.metadata.get("file_sha256", ""),
+    }
+    return Recorder(args.record, metadata=metadata)
 
 
 def _stop(robot: Robot, notifier: SdNotifier, telemetry: Any, why: str) -> None:

@@ -22,6 +22,7 @@ from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.goal import Goal, GoalError, check_goal, goal_reached
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.policy import Policy
+from sli.runtime.recording import RunRecorder
 from sli.runtime.safety import SafeCommand, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.timing import LatencyHistogram, SampleRing
@@ -107,6 +108,7 @@ class Loop:
         goal: Goal | None = None,
         telemetry: Telemetry | None = None,
         notifier: SdNotifier | None = None,
+        recorder: RunRecorder | None = None,
     ) -> None:
         self.robot = robot
         self.policy = policy
@@ -115,6 +117,7 @@ class Loop:
         self.clock = clock
         self.config = config
         self.telemetry = telemetry
+        self.recorder = recorder
         self.notifier = notifier or SdNotifier(None)
         self.builder = ObservationBuilder(policy.spec)
         self.period_ns = round(1e9 / config.rate_hz)
@@ -167,6 +170,8 @@ class Loop:
     def _finished(self, start_ns: int, now_ns: int) -> bool:
         cfg = self.config
         if cfg.duration_s is not None and now_ns - start_ns >= cfg.duration_s * 1e9:
+            return True
+        if getattr(self.robot, "finished", lambda: False)():  # a replay that has ended
             return True
         return cfg.episodes is not None and len(self.report.episodes) >= cfg.episodes
 
@@ -230,6 +235,12 @@ class Loop:
         t5 = perf()
 
         self._publish(now, odom, scan, obs, cmd, beep)
+        if self.recorder is not None:
+            self.recorder.tick(
+                now, scan=scan, odometry=odom, safety=safety, devices=devices,
+                command=(cmd.v, cmd.omega), stopped=cmd.stopped, reasons=cmd.reasons,
+                beep=beep, beep_prob=self.beep_prob, goal=self.goal,
+            )  # fmt: skip
         if self.episodes is not None:
             self._check_episode(now)
         t6 = perf()
@@ -326,6 +337,8 @@ class Loop:
     def _event(self, now: int, kind: str, **details: Any) -> None:
         if self.telemetry is not None:
             self.telemetry.event(kind, now, **details)
+        if self.recorder is not None:
+            self.recorder.event(now, kind, details)
 
     # -- episodes (simulator) -------------------------------------------------------------
 
