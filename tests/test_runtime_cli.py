@@ -186,7 +186,7 @@ class _FailingRobot(SimRobot):
 
 def test_exception_in_loop_stops_robot_then_exits_nonzero(monkeypatch, capsys):
     robot = _FailingRobot()
-    monkeypatch.setattr(cli, "make_robot", lambda args: robot)
+    monkeypatch.setattr(cli, "make_robot", lambda args, recorder=None: robot)
     code = cli.main(["--robot", "sim", "--fast", "--no-telemetry", "--quiet"])
     assert code == 1
     assert robot.commands[-1] == (0.0, 0.0)
