@@ -44,7 +44,7 @@ from sli.runtime.zenoh_session import (
 
 ROBOTS = ("sim", "kobuki", "replay")
 SHUTDOWN_LINGER_S = 0.2
-SCENARIOS = ("random", "circular")
+SCENARIOS = ("random", "circular", "replay")
 
 
 class UsageError(Exception):
@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = p.add_argument_group("simulator (--robot sim)")
     sim.add_argument("--scenario", choices=SCENARIOS, default="random")
+    sim.add_argument(
+        "--trajectories",
+        type=Path,
+        metavar="FILE",
+        help="pedestrian trajectories (ETH/UCY `frame id x y`) for --scenario replay",
+    )
     sim.add_argument("--episodes", type=int, metavar="N", help="stop after N episodes")
     sim.add_argument("--seed", type=int, default=0, help="first episode's seed (then +1 each)")
     sim.add_argument(
@@ -130,10 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Robot:
     if args.robot == "sim":
-        from sli.drivers.sim_robot import SimRobot
+        from sli.drivers.sim_robot import SimParams, SimRobot
 
+        params = SimParams(replay_trajectories=str(args.trajectories or ""))
         try:
-            return SimRobot(scenario=args.scenario, seed=args.seed)
+            return SimRobot(scenario=args.scenario, seed=args.seed, params=params)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     if args.robot == "kobuki":

@@ -215,3 +215,16 @@ def test_bad_robot_id_is_a_usage_error():
     result = run_runtime("--robot-id", "a/b*", "--duration", "1", timeout=60)
     assert result.returncode == 2
     assert "--robot-id" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_replay_scenario_runs_real_trajectories(shared_data, tmp_path):
+    stats = tmp_path / "stats.json"
+    result = run_runtime(
+        "--robot", "sim", "--scenario", "replay", "--fast", "--episodes", "1", "--no-telemetry",
+        "--quiet", "--trajectories", str(shared_data / "pedestrians" / "biwi_eth.txt"),
+        "--stats-json", str(stats),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert len(json.loads(stats.read_text())["episodes"]) == 1
+    result = run_runtime("--robot", "sim", "--scenario", "replay", "--fast", "--no-telemetry")
+    assert result.returncode == 2 and "--trajectories" in result.stderr
