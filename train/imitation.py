@@ -89,7 +89,7 @@ def train_bc(
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(index)
+            total += loss.item() * len(index)
             count += len(index)
         losses.append(total / count)
         rate = count / (time.monotonic() - start)

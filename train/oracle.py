@@ -12,8 +12,8 @@ Label "beep" when the beep prevents a collision or a freeze:
 
 - collision: B collides with a pedestrian within the horizon and A does not; or
 - freeze: neither collides, B gains less than `freeze_progress` m towards the goal over the
-  horizon (the robot is blocked or held back: half of what v_max would cover), and A gains at
-  least `freeze_gain` m more than B (the beep clears the way).
+  horizon (the robot is blocked or held back: two thirds of what v_max would cover), and A
+  gains at least `freeze_gain` m more than B (the beep clears the way).
 
 Otherwise "no beep" (a beep that changes nothing, or that cannot save the situation, is noise to
 people). A state where no pedestrian is within `beep_radius` plus the distance robot and
@@ -47,8 +47,8 @@ Driver = Callable[[World], tuple[float, float]]
 class OracleConfig:
     horizon_steps: int = 25  # control steps looked ahead (2.5 s at 10 Hz)
     beep_steps: int = 10  # control steps the counterfactual beep lasts (1 s)
-    freeze_progress: float = 0.75  # m towards the goal over the horizon below which B is held up
-    freeze_gain: float = 0.15  # m of extra progress the beep must buy to count as unfreezing
+    freeze_progress: float = 1.0  # m towards the goal over the horizon below which B is held up
+    freeze_gain: float = 0.1  # m of extra progress the beep must buy to count as unfreezing
     # The rollouts' planner: the privileged expert on a coarser command grid (cheaper per step).
     rollout_v_samples: int = 4
     rollout_w_samples: int = 7

@@ -3,12 +3,15 @@
 Stages (each writes its result under DIR and is skipped when that result exists, so an
 interrupted run continues where it stopped):
 
-1. collect  data/bc0.npz, data/sli0.npz   expert episodes (both scenarios), oracle labels
+1. collect  data/bc0.npz                  noisy-expert episodes (both scenarios)
 2. bc       ckpt/bc.pt                    behaviour cloning from the expert
-3. dagger   data/bc{r}.npz, data/sli{r}.npz, ckpt/dagger{r}.pt   learned-planner episodes
-4. sl       data/labels.npz, ckpt/imitation.pt, sl_metrics.json  SLI on `sl_samples` labels
-5. export   model_imitation.onnx          sli-export of planner + SLI
-6. ppo      ckpt/ppo.pt, ppo_log.csv, curves.png, model_ppo.onnx  PPO with SLI in the loop
+3. dagger   data/bc{r}.npz, ckpt/dagger{r}.pt   learned-planner episodes, expert labels
+4. labels   data/labels.npz               SLI situations from episodes driven by the imitation
+                                          planner, labelled by the oracle under its commands
+                                          (`sl_samples` of them, from both scenarios)
+5. sl       ckpt/imitation.pt, sl_metrics.json   SLI supervised training, held-out metrics
+6. export   model_imitation.onnx          sli-export of planner + SLI
+7. ppo      ckpt/ppo.pt, ppo_log.csv, curves.png, model_ppo.onnx  PPO with SLI in the loop
 
 `summary.json` collects class balance, SL metrics, PPO figures and the time of every stage.
 """
@@ -34,7 +37,7 @@ from sli.train.imitation import BCConfig, PlannerDriver, train_bc
 from sli.train.labels import class_balance, load_labels, save_labels
 from sli.train.ppo import PPOConfig, train_ppo
 from sli.train.progress import Progress, log
-from sli.train.sl import SLConfig, evaluate_sli, split_by_episode, train_sli
+from sli.train.sl import SLConfig, calibrate, evaluate_sli, split_by_episode, train_sli
 
 SCENARIOS = ("random", "circular")
 
@@ -48,6 +51,8 @@ class PipelineConfig:
     dagger_rounds: int = 2
     dagger_episodes: int = 40  # per scenario and round
     dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
+    label_episodes: int = 100  # per scenario, driven by the imitation planner
+    label_prob: float = 0.5  # probability that a step of those episodes is labelled
     sl_samples: int = 10_000
     bc: BCConfig = field(default_factory=BCConfig)
     dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=3))
@@ -61,6 +66,7 @@ class PipelineConfig:
             collect_episodes=2,
             dagger_rounds=1,
             dagger_episodes=1,
+            label_episodes=2,
             sl_samples=10_000,
             bc=BCConfig(epochs=1),
             dagger_bc=BCConfig(epochs=1),
@@ -91,8 +97,8 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         _write_json(summary_path, summary)
         log(f"[{name}] finished in {time.monotonic() - start:.0f} s")
 
-    collect_cfg = CollectConfig()
-    stage("collect", out / "data/sli0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
+    collect_cfg = CollectConfig(sli_prob=0.0)
+    stage("collect", out / "data/bc0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
     stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
     previous = out / "ckpt/bc.pt"
     for r in range(1, config.dagger_rounds + 1):
@@ -103,6 +109,7 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
             lambda r=r, prev=previous, c=dagger_cfg: _dagger(out, r, prev, config, c, command),
         )
         previous = out / f"ckpt/dagger{r}.pt"
+    stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, config))
     stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, config, command))
     stage(
         "export",
@@ -168,9 +175,12 @@ def _dagger(
     return {**result, "loss": losses}
 
 
-def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> dict:
-    parts = sorted((out / "data").glob("sli[0-9]*.npz"))
-    labels = arrays.concat([load_labels(p) for p in parts])
+def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
+    cfg = CollectConfig(sli_prob=config.label_prob, bc_stride=10**9)
+    jobs = episode_jobs(SCENARIOS, config.label_episodes, TRAIN_SEED_BASE + 900_000)
+    bar = Progress("oracle labels", len(jobs))
+    driver = PlannerDriver(load_checkpoint(planner_ckpt).planner)
+    _, labels, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
     n = len(labels["label"])
     if n > config.sl_samples:
         keep = np.sort(np.random.default_rng(config.seed).permutation(n)[: config.sl_samples])
@@ -178,17 +188,32 @@ def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> 
     save_labels(out / "data/labels.npz", labels)
     balance = class_balance(labels)
     log(f"labels: {balance}")
+    return {
+        "episodes": len(jobs),
+        "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
+        "balance": balance,
+        "oracle": cfg.oracle.to_dict(),
+    }
+
+
+def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> dict:
+    labels = load_labels(out / "data/labels.npz")
+    balance = class_balance(labels)
     train, test = split_by_episode(labels, config.sl.held_out, config.seed)
+    fit, validation = split_by_episode(train, config.sl.validation, config.seed + 1)
     ckpt = load_checkpoint(planner_ckpt)
     _, interaction = build_networks(config.arch, config.seed + 1)
     torch.manual_seed(config.seed)
     start = time.monotonic()
-    losses = train_sli(interaction, train, config.sl, config.seed, log)
+    losses = train_sli(interaction, fit, config.sl, config.seed, log)
     elapsed = time.monotonic() - start
+    threshold = calibrate(interaction, validation)
+    log(f"sl: F1-best validation threshold {threshold} folded into the beep bias")
     metrics = {
+        "calibrated_threshold": threshold,
         "train": evaluate_sli(interaction, train, config.sl.threshold),
         "test": evaluate_sli(interaction, test, config.sl.threshold),
-        "samples_per_s": len(train["label"]) * config.sl.epochs / elapsed,
+        "samples_per_s": len(fit["label"]) * config.sl.epochs / elapsed,
         "final_loss": losses[-1],
         "first_loss": losses[0],
     }

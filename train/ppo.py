@@ -102,7 +102,7 @@ def train_ppo(
         actor_opt.load_state_dict(state["actor_opt"])
         critic_opt.load_state_dict(state["critic_opt"])
         iteration, env_steps, episodes = state["iteration"], state["env_steps"], state["episodes"]
-        starts = list(state["starts"])
+        starts = [int(s) for s in state["starts"]]
         rng = np.random.default_rng([seed + 17, iteration])
         log(f"ppo: resuming at iteration {iteration} ({env_steps} env steps)")
     torch.manual_seed(seed + iteration)
@@ -250,9 +250,9 @@ def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, criti
             critic_opt.step()
             if not critic_only:
                 actor_opt.step()
-            stats["policy_loss"].append(float(policy_loss))
-            stats["value_loss"].append(float(value_loss))
-            stats["approx_kl"].append(float((batch["logp"][idx] - logp).mean()))
+            stats["policy_loss"].append(policy_loss.item())
+            stats["value_loss"].append(value_loss.item())
+            stats["approx_kl"].append((batch["logp"][idx] - logp).mean().item())
     planner.eval()
     return {k: float(np.mean(v)) for k, v in stats.items()}
 

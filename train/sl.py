@@ -5,6 +5,10 @@ with the beep class weighted by sqrt(no-beep / beep) (beeps are rare; the full i
 would trade too much precision for recall), mirror augmentation, Adam. The held-out split is by
 episode (every situation of an episode is on one side), so neighbouring steps of one episode
 cannot leak into the test set.
+
+The robot beeps when P(beep) >= 0.5. After training, the decision threshold that maximises F1
+on a validation split (episodes taken from the training side, never the test set) is folded
+into the beep logit's bias, so that 0.5 in the exported model means that threshold.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ SLI_KEYS = ("ped_map", "command", "label")
 
 @dataclass(frozen=True)
 class SLConfig:
-    epochs: int = 150  # the paper trains 10,000 epochs; this CPU affords far fewer ...
+    epochs: int = 60  # the paper trains 10,000 epochs; this CPU affords far fewer ...
     batch_size: int = 1024  # paper
     lr: float = 1e-3  # ... so Adam runs at 10x the paper's 1e-4 to converge in them
     held_out: float = 0.1  # fraction of episodes kept for the test set
+    validation: float = 0.1  # fraction of the training episodes that calibrate the threshold
     threshold: float = 0.5  # P(beep) at which the module beeps (as sli-eval)
 
 
@@ -111,7 +116,7 @@ def train_sli(
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(index)
+            total += loss.item() * len(index)
             seen += len(index)
         losses.append(total / n)
         if (epoch + 1) % log_every == 0 or epoch + 1 == config.epochs:
@@ -121,3 +126,14 @@ def train_sli(
             )
     net.eval()
     return losses
+
+
+def calibrate(net: InteractionNet, validation: Columns) -> float:
+    """Fold the F1-best threshold on `validation` into the beep bias; returns that threshold."""
+    p = beep_probabilities(net, validation)
+    grid = np.round(np.arange(0.05, 0.96, 0.05), 2)
+    scores = [binary_metrics(validation["label"], (p >= t).astype(np.int8))["f1"] for t in grid]
+    best = float(grid[int(np.argmax(scores))]) if max(scores) > 0 else 0.5
+    with torch.no_grad():
+        net.out.bias[BEEP_CLASS] -= math.log(best / (1.0 - best))
+    return best

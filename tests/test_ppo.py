@@ -1,0 +1,99 @@
+"""PPO on a trivially easy scenario (no pedestrians, goal 1 m straight ahead, 2.5 s to get
+there) turns a fresh planner that drives too slowly into one that arrives; resuming continues
+from the saved state; vectorised environments over processes match in-process ones."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import numpy as np
+import torch
+
+from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
+from sli.sim.params import SimParams
+from sli.train.envs import Env, EnvConfig, VecEnv
+from sli.train.ppo import PPOConfig, train_ppo
+
+EASY = dataclasses.replace(
+    SimParams(),
+    n_pedestrians=0,
+    circle_radius_min=0.5,
+    circle_radius_max=0.5,
+    robot_yaw_jitter=0.0,
+    max_steps=25,
+    laser_noise=0.0,
+)
+EASY_ENV = EnvConfig(scenarios=("circular",), params=EASY)
+
+
+def success_rate(planner, episodes: int = 6) -> float:
+    """Deterministic (mean action) success over fresh evaluation seeds."""
+    config = dataclasses.replace(EASY_ENV, seed_base=7_000)
+    wins = 0
+    for i in range(episodes):
+        env = Env(config, i, episodes)
+        while True:
+            s, p, g = (torch.from_numpy(a[None]) for a in env.observe())
+            with torch.no_grad():
+                v, w = planner.action_mean(s, p, g)[0].tolist()
+            _, info = env.step(v, w, False)
+            if info is not None:
+                wins += info["outcome"] == "success"
+                break
+    return wins / episodes
+
+
+def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
+    torch.manual_seed(0)
+    planner, interaction = build_networks("compact", 3)
+    with torch.no_grad():  # start too slow: mean v ≈ 0.24 m/s cannot cover 0.7 m in 2.5 s
+        planner.mean_head.bias.copy_(torch.tensor([-0.4, 0.0]))
+    assert success_rate(planner) == 0.0
+    init = tmp_path / "init.pt"
+    save_checkpoint(init, planner, interaction, make_provenance("test", 0))
+    (tmp_path / "ckpt").mkdir()
+    config = PPOConfig(
+        iterations=3,
+        n_envs=4,
+        n_steps=50,
+        epochs=3,
+        minibatch=50,
+        actor_lr=5e-3,
+        value_warmup=0,
+        init_std=(0.15, 0.1),
+        env=EASY_ENV,
+    )
+    result = train_ppo(init, tmp_path, config, seed=0, workers=0, command="test")
+    assert result["iterations"] == 3
+    # resume: two more iterations on top of the saved state
+    more = dataclasses.replace(config, iterations=5)
+    result = train_ppo(init, tmp_path, more, seed=0, workers=0, command="test")
+    assert result["iterations"] == 5 and result["env_steps"] == 5 * 4 * 50
+    with open(tmp_path / "ppo_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    trained = load_checkpoint(tmp_path / "ckpt/ppo.pt").planner
+    assert success_rate(trained) >= 0.5
+
+
+def test_vectorised_envs_match_in_process_envs():
+    config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=2))
+    actions = np.tile(np.array([[0.5, 0.2]], np.float32), (4, 1))
+    beeps = np.array([True, False, False, True])
+    results = []
+    for workers in (0, 2):
+        envs = VecEnv(config, 4, workers)
+        try:
+            first = envs.observe()
+            steps = [envs.step(actions, beeps) for _ in range(3)]
+        finally:
+            envs.close()
+        results.append((first, steps))
+    (a_first, a_steps), (b_first, b_steps) = results
+    for x, y in zip(a_first, b_first, strict=True):
+        assert np.array_equal(x, y)
+    for (oa, ra, _), (ob, rb, _) in zip(a_steps, b_steps, strict=True):
+        assert np.array_equal(ra, rb)
+        assert all(np.array_equal(x, y) for x, y in zip(oa, ob, strict=True))

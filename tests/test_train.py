@@ -1,0 +1,99 @@
+"""A tiny end-to-end training run: expert episodes with oracle labels, behaviour cloning and the
+SLI module; the losses go down. Also the data plumbing it rests on."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from sli.models import build_networks
+from sli.sim.params import SimParams
+from sli.sim.scenarios import make_world
+from sli.train.batches import mirror_action, mirror_goal, mirror_maps
+from sli.train.collect import CollectConfig, collect, run_collect_episode
+from sli.train.imitation import BCConfig, train_bc
+from sli.train.simobs import SimObserver, decode_sensor_map, encode_sensor_map
+from sli.train.sl import SLConfig, binary_metrics, split_by_episode, train_sli
+
+SHORT = dataclasses.replace(SimParams(), max_steps=40)
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    config = CollectConfig(params=SHORT, sli_prob=1.0, bc_stride=1)
+    jobs = [("random", 1_000_000), ("circular", 1_000_000), ("circular", 1_000_001)]
+    return collect(jobs, config, workers=2)
+
+
+def test_observer_matches_the_runtime_builder_and_codes_are_lossless():
+    world = make_world("circular", 3, SHORT)
+    obs = SimObserver().observe(world)
+    assert obs.sensor_map.shape == (1, 1, 48, 48) and obs.ped_map.shape == (1, 3, 48, 48)
+    assert np.array_equal(decode_sensor_map(encode_sensor_map(obs.sensor_map)), obs.sensor_map)
+    # the goal vector holds the goal in the robot frame: distance preserved
+    gx, gy = obs.goal[0, :2]
+    assert np.hypot(gx, gy) == pytest.approx(np.hypot(*(world.goal[:2] - world.robot[:2])), 1e-5)
+
+
+def test_collection_is_deterministic_per_seed(tiny_data):
+    bc, sli, outcomes = tiny_data
+    again_bc, again_sli, _ = run_collect_episode(
+        "circular", 1_000_001, CollectConfig(params=SHORT, sli_prob=1.0, bc_stride=1)
+    )
+    rows = bc["seed"] == 1_000_001
+    assert np.array_equal(bc["action"][rows & (bc["scenario"] == 1)], again_bc["action"])
+    sli_rows = (sli["seed"] == 1_000_001) & (sli["scenario"] == 1)
+    assert np.array_equal(sli["label"][sli_rows], again_sli["label"])
+    assert np.array_equal(sli["ped_map"][sli_rows], again_sli["ped_map"])
+    assert len(outcomes) == 3 and len(sli["label"]) == len(bc["action"])
+    assert set(np.unique(sli["label"])) <= {0, 1}
+
+
+def test_mirror_is_an_involution_and_flips_sides():
+    maps = torch.randn(2, 3, 48, 48)
+    assert torch.equal(mirror_maps(mirror_maps(maps, 2), 2), maps)
+    m = mirror_maps(maps, 2)
+    assert torch.equal(m[:, 0, :, 0], maps[:, 0, :, -1]) and torch.equal(
+        m[:, 2], -maps[:, 2].flip(-1)
+    )
+    goal = torch.tensor([[1.0, 2.0, 0.5, 0.3, -0.2]])
+    assert torch.equal(mirror_goal(goal), torch.tensor([[1.0, -2.0, -0.5, 0.3, 0.2]]))
+    assert torch.equal(mirror_action(torch.tensor([[0.4, 0.7]])), torch.tensor([[0.4, -0.7]]))
+
+
+def test_behaviour_cloning_lowers_the_loss(tiny_data):
+    bc, _, _ = tiny_data
+    planner, _ = build_networks("compact", 0)
+    torch.manual_seed(0)
+    losses = train_bc(planner, bc, BCConfig(epochs=4, batch_size=32, lr=1e-3), seed=0)
+    assert losses[-1] < 0.7 * losses[0]
+
+
+def test_sli_training_lowers_the_loss(tiny_data):
+    _, sli, _ = tiny_data
+    labels = dict(sli)
+    # The tiny set has few or no beeps: make a learnable rule (beep when moving fast) so the
+    # loss has something to go down on.
+    labels["label"] = (labels["command"][:, 0] > 0.3).astype(np.int8)
+    _, net = build_networks("compact", 0)
+    torch.manual_seed(0)
+    losses = train_sli(net, labels, SLConfig(epochs=15, batch_size=64, lr=5e-3), seed=0)
+    assert losses[-1] < 0.6 * losses[0]
+
+
+def test_split_by_episode_keeps_episodes_whole(tiny_data):
+    _, sli, _ = tiny_data
+    train, test = split_by_episode(sli, 0.34, seed=0)
+    key = lambda c: set(zip(c["scenario"].tolist(), c["seed"].tolist(), strict=True))  # noqa: E731
+    assert key(train).isdisjoint(key(test)) and len(key(test)) == 1
+    assert len(train["label"]) + len(test["label"]) == len(sli["label"])
+
+
+def test_binary_metrics():
+    m = binary_metrics(np.array([1, 1, 0, 0, 1]), np.array([1, 0, 0, 1, 1]))
+    assert m["accuracy"] == pytest.approx(0.6)
+    assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
+    assert m["f1"] == pytest.approx(2 / 3)
