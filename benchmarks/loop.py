@@ -47,6 +47,9 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=60.0)
     parser.add_argument("--cpu", type=int, default=0, help="core for the runtime process")
     parser.add_argument("--arch", default="paper", choices=["paper", "compact"])
+    parser.add_argument(
+        "--no-realtime", action="store_true", help="leave out --realtime (SCHED_FIFO, mlockall)"
+    )
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -58,23 +61,26 @@ def main() -> None:
             "taskset", "-c", str(args.cpu),
             BIN / "sli-runtime", "--robot", "sim", "--model", model, "--rate", str(args.rate),
             "--duration", str(args.duration), "--stats-json", stats_path, "--quiet",
-            "--no-multicast", "--listen", endpoint, "--realtime", "--cpu", str(args.cpu),
+            "--no-multicast", "--listen", endpoint,
         ]  # fmt: skip
+        if not args.no_realtime:
+            runtime_cmd += ["--realtime", "--cpu", str(args.cpu)]
         runtime = subprocess.Popen(runtime_cmd, stderr=subprocess.PIPE, text=True)
         time.sleep(1.0)  # let the runtime's session listen before the subscriber connects
-        subscriber = subprocess.Popen(
-            [BIN / "sli-telemetry", "--robot-id", "sim", "--no-multicast", "--connect", endpoint,
-             "state"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-        received = 0
-        try:
-            _, err = runtime.communicate(timeout=args.duration + 60)
-        finally:
-            subscriber.terminate()
-            out, _ = subscriber.communicate(timeout=10)
-            received = out.count(b"\n")
+        # The subscriber writes to a file: a pipe nobody reads would fill and stall it.
+        with open(workdir / "state.jsonl", "wb") as state_log:
+            subscriber = subprocess.Popen(
+                [BIN / "sli-telemetry", "--robot-id", "sim", "--no-multicast", "--connect",
+                 endpoint, "--timeout", str(max(1.0, args.duration - 2.0)), "state"],
+                stdout=state_log,
+                stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            try:
+                _, err = runtime.communicate(timeout=args.duration + 60)
+                subscriber.wait(timeout=30)  # it stops by itself (--timeout)
+            finally:
+                subscriber.kill()
+        received = (workdir / "state.jsonl").read_bytes().count(b"\n")
         if runtime.returncode != 0:
             sys.exit(f"sli-runtime failed ({runtime.returncode}): {err.strip()}")
         report = json.loads(stats_path.read_text())

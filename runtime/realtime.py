@@ -8,7 +8,7 @@ import ctypes.util
 import os
 
 FIFO_PRIORITY = 50  # above ordinary threads, below the kernel's own IRQ threads (50 is typical)
-MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>
 
 
 def make_realtime(cpu: int | None = None) -> str | None:
@@ -23,7 +23,9 @@ def make_realtime(cpu: int | None = None) -> str | None:
     except (OSError, ValueError) as exc:
         notes.append(f"CPU affinity not set ({exc})")
     libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+    # ONFAULT: lock pages as they are used, not every mapping up front (reserved thread stacks
+    # of onnxruntime and zenoh would otherwise double the resident memory).
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
         notes.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
