@@ -23,6 +23,7 @@ from sli.export.onnx_export import export_fused
 from sli.export.probes import random_probes, verification_probes
 from sli.export.quantize import quantize_int8
 from sli.models import ARCHS, FusedPolicy, build_networks
+from sli.runtime.policy import session_options
 from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
 
 
@@ -60,15 +61,8 @@ def flops_per_call(policy: FusedPolicy, example: tuple[torch.Tensor, ...]) -> in
 
 
 def ort_session(model_bytes: bytes) -> ort.InferenceSession:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    options.inter_op_num_threads = 1
-    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    # One thread and no spinning: the loop must not burn a core between ticks.
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    options.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
+    """A session set up exactly as the robot's policy runner sets it up."""
+    return ort.InferenceSession(model_bytes, session_options(), providers=["CPUExecutionProvider"])
 
 
 def summary(name: str, times: np.ndarray) -> str:

@@ -33,6 +33,7 @@ from sli.drivers.kobuki.codec import (
 from sli.drivers.kobuki.driver import SUPPORTED_FIRMWARE_MAJOR, KobukiConfig
 from sli.drivers.kobuki.odometry import KobukiOdometry
 from sli.drivers.kobuki.parser import command_parser, feedback_parser
+from sli.drivers.kobuki.readings import feedback_readings
 
 
 @dataclass
@@ -107,19 +108,9 @@ class KobukiReplay:
         self.feedback = fb
         self.frames += 1
         self.last_frame_ns = fb.stamp_ns
-        basic = fb.basic_sensor
-        if basic is not None:
-            gyro = fb.inertial.angle_rad if fb.inertial is not None else None
-            self.odometry = self._odometry.update(
-                basic.left_encoder, basic.right_encoder, fb.stamp_ns, gyro, basic.timestamp_ms
-            )
-            self.safety = SafetyInputs(
-                bumper=basic.bumper,
-                cliff=basic.cliff,
-                wheel_drop=basic.wheel_drop,
-                battery_v=basic.battery_v,
-                stamp_ns=fb.stamp_ns,
-            )
+        readings = feedback_readings(self._odometry, fb)
+        if readings is not None:
+            self.odometry, self.safety = readings
 
     def status(self, now_ns: int) -> DeviceStatus:
         fresh = self.last_frame_ns is not None and now_ns - self.last_frame_ns <= self._timeout_ns

@@ -40,6 +40,7 @@ from sli.drivers.kobuki.codec import (
 from sli.drivers.kobuki.commands import base_control
 from sli.drivers.kobuki.odometry import KobukiOdometry
 from sli.drivers.kobuki.parser import FrameParser, feedback_parser
+from sli.drivers.kobuki.readings import feedback_readings
 
 log = logging.getLogger(__name__)
 
@@ -418,7 +419,6 @@ class KobukiDriver:
             if not (hs.hardware and hs.firmware and hs.unique_id):
                 return
             self._on_connected(DeviceInfo(hs.hardware, hs.firmware, hs.unique_id))
-        basic = fb.basic_sensor
         with self._lock:
             self._feedback = fb
             self._last_frame_ns = fb.stamp_ns
@@ -427,18 +427,9 @@ class KobukiDriver:
             self._recent.append(now)
             while now - self._recent[0] > 1.0:
                 self._recent.popleft()
-            if basic is not None:
-                gyro = fb.inertial.angle_rad if fb.inertial is not None else None
-                self._odom = self._odometry.update(
-                    basic.left_encoder, basic.right_encoder, fb.stamp_ns, gyro, basic.timestamp_ms
-                )
-                self._safety = SafetyInputs(
-                    bumper=basic.bumper,
-                    cliff=basic.cliff,
-                    wheel_drop=basic.wheel_drop,
-                    battery_v=basic.battery_v,
-                    stamp_ns=fb.stamp_ns,
-                )
+            readings = feedback_readings(self._odometry, fb)
+            if readings is not None:
+                self._odom, self._safety = readings
 
     def _frame_rate(self) -> float:
         recent = self._recent
