@@ -130,14 +130,12 @@ def _collect(out: Path, r: int, config: PipelineConfig, cfg: CollectConfig, driv
     base = TRAIN_SEED_BASE + 100_000 * r
     jobs = episode_jobs(SCENARIOS, episodes, base)
     bar = Progress(f"collect round {r}", len(jobs))
-    bc, sli, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
+    bc, _, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
     arrays.save(out / f"data/bc{r}.npz", bc)
-    save_labels(out / f"data/sli{r}.npz", sli)
     result = {
         "episodes": len(jobs),
         "planner_samples": len(bc["action"]),
         "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
-        "labels": class_balance(sli),
     }
     log(f"collect round {r}: {result}")
     return result

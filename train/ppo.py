@@ -7,9 +7,9 @@ with a robot that beeps (the paper's set-up). Rewards are scaled by `reward_scal
 regression only (the optimum does not change). Episode timeouts end an episode like any outcome
 (the paper's 200-step episodes).
 
-Actor (trunk, mean head, log-std) and critic (value head) have their own learning rates; the
-first `value_warmup` iterations train the critic only, so the imitation policy is not pulled
-around by an untrained value function. The state (weights, optimiser, counters) is saved every
+Actor (trunk, mean head, log-std) and critic (value head, on the trunk's features detached)
+have their own learning rates; the first `value_warmup` iterations train the critic only, so
+the imitation policy is not pulled around by an untrained value function. The state (weights, optimiser, counters) is saved every
 iteration in `ppo_state.pt`; a rerun resumes from it.
 """
 
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.distributions import Normal
 
 from sli.models import load_checkpoint, make_provenance, save_checkpoint
 from sli.train.curves import write_curves
@@ -64,7 +65,7 @@ class PPOConfig:
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     reward_scale: float = 0.01
-    value_warmup: int = 3  # iterations that train the critic only
+    value_warmup: int = 5  # iterations that train the critic only
     init_std: tuple[float, float] = (0.08, 0.2)  # exploration std of (v, ω) at the start
     beep_threshold: float = 0.5
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -231,9 +232,7 @@ def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, criti
     for _ in range(config.epochs):
         for index in np.array_split(rng.permutation(n), max(1, n // config.minibatch)):
             idx = torch.from_numpy(index)
-            logp, entropy, value = planner.evaluate_actions(
-                batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx], batch["action"][idx]
-            )
+            logp, entropy, value = _evaluate(planner, batch, idx)
             ratio = torch.exp(logp - batch["logp"][idx])
             a = adv[idx]
             policy_loss = -torch.min(
@@ -255,6 +254,17 @@ def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, criti
             stats["approx_kl"].append((batch["logp"][idx] - logp).mean().item())
     planner.eval()
     return {k: float(np.mean(v)) for k, v in stats.items()}
+
+
+def _evaluate(planner, batch, idx):
+    """(log_prob, entropy, value) of the stored actions. The critic reads the trunk's features
+    detached: the value regression must not reshape the features the imitation policy drives
+    with (the actor alone, at its small learning rate, moves the trunk)."""
+    h = planner.features(batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx])
+    mean = planner._mean_from(h)
+    dist = Normal(mean, planner.log_std.exp().expand_as(mean))
+    value = planner.value_head(h.detach()).squeeze(-1)
+    return dist.log_prob(batch["action"][idx]).sum(-1), dist.entropy().sum(-1), value
 
 
 def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollout_s, start) -> dict:
