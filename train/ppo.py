@@ -9,8 +9,8 @@ regression only (the optimum does not change). Episode timeouts end an episode l
 
 Actor (trunk, mean head, log-std) and critic (value head, on the trunk's features detached)
 have their own learning rates; the first `value_warmup` iterations train the critic only, so
-the imitation policy is not pulled around by an untrained value function. The state (weights, optimiser, counters) is saved every
-iteration in `ppo_state.pt`; a rerun resumes from it.
+the imitation policy is not pulled around by an untrained value function. The state (weights,
+optimiser, counters) is saved every iteration in `ppo_state.pt`; a rerun resumes from it.
 """
 
 from __future__ import annotations
