@@ -1,8 +1,8 @@
 """`sli-train`: training entry points, one subcommand per stage.
 
-Only `init` exists so far: it writes an untrained, seeded checkpoint so that export, the runtime
-and the tests can be exercised before any training has run. Later stages (label, sl, bc, ppo,
-all) register further subparsers in `build_parser`.
+`init` writes an untrained, seeded checkpoint so that export, the runtime and the tests can be
+exercised before any training has run; `all` (the training pipeline) and `label` (reviewing SLI
+labels) are registered from `sli.train.commands`.
 """
 
 from __future__ import annotations
