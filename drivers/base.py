@@ -16,7 +16,9 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Scan:
-    """One laser scan. `ranges` are metres, NaN where the sensor reported no valid distance."""
+    """One laser scan. `ranges` are metres: +inf where the beam saw nothing within range (free
+    space up to `range_max`), NaN where the reading is invalid (too near, interference, other
+    errors: unknown space). The observation builder reads them so (docs/observation.md)."""
 
     ranges: np.ndarray  # float32 [n]
     angles: np.ndarray  # float32 [n], rad, counter-clockwise, 0 = straight ahead

@@ -6,7 +6,8 @@ Contract:
 - `poll(now_ns)`: the first call sets the time origin; each later call advances the world by the
   real elapsed time, in whole fine steps (`params.fine_step`; the remainder carries over).
   Readings are stamped `origin + world time`, so they are never newer than `now_ns`.
-- `scan()`: the simulated UTM-30LX (1081 beams, NaN = no return), refreshed at the laser period.
+- `scan()`: the simulated UTM-30LX (1081 beams, +inf = no return within range, as training
+  sees it), refreshed at the laser period.
 - `odometry()`: pose and velocity in the odometry frame (the world frame unless the odometry
   noise parameters make it drift).
 - `tracks()`: the simulated tracker's report in the odometry frame (None with
@@ -98,7 +99,7 @@ class SimRobot(Robot):
         w = self.world
         if self._scan is None or w.t - self._scan_t >= self._laser_steps:
             self._scan = Scan(
-                ranges=w.scan(),
+                ranges=w.robot_scan(),
                 angles=w.laser_angles,
                 stamp_ns=self._stamp(w.time),
                 range_min=self.params.laser_range_min,

@@ -367,6 +367,11 @@ class World:
         circles = np.concatenate([self.obstacles.circles, self.pedestrian_discs()])
         return self._laser.scan(self.robot[:3], circles, self.obstacles.segments, self.rng_sensor)
 
+    def robot_scan(self) -> np.ndarray:
+        """The scan as the robot reports it (sli.drivers.base.Scan): a beam with no return
+        within range is +inf, free space up to the range limit, not NaN (invalid)."""
+        return np.nan_to_num(self.scan(), copy=False, nan=np.inf)
+
     def tracks(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Tracker report (stamp s, ids [n], positions [n, 2], velocities [n, 2]) in the
         odometry frame."""

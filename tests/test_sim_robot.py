@@ -57,8 +57,13 @@ def test_scan_is_a_utm30lx_refreshed_at_the_laser_rate():
     assert first.ranges.shape == (1081,) and first.ranges.dtype == np.float32
     assert first.angles.shape == (1081,)
     assert first.range_min == pytest.approx(0.023) and first.range_max == 30.0
-    valid = first.ranges[~np.isnan(first.ranges)]
+    assert not np.isnan(first.ranges).any()  # the simulator has no invalid readings
+    valid = first.ranges[np.isfinite(first.ranges)]  # +inf: no return within range
     assert len(valid) > 0 and np.all((valid >= 0.023) & (valid <= 30.0))
+    # the world's no-returns (NaN in its raw scan) come out as +inf, as training observes them
+    raw = robot.world.scan()  # a fresh draw of the range noise, same beams without a return
+    assert np.isinf(first.ranges).any()
+    assert np.array_equal(np.isinf(first.ranges), np.isnan(raw))
     robot.poll(T0 + 10_000_000)
     assert robot.scan() is first  # 10 ms later: same scan
     robot.poll(T0 + 30_000_000)

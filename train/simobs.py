@@ -1,10 +1,10 @@
 """What the robot sees in the simulator: a `World` rendered through the runtime's observation
 builder (`sli.runtime.observation`), so training, evaluation and the robot share one set of pixels.
 
-The simulated laser reports NaN for a beam with no return within its range; the observation spec
-reads a no-return as +inf (free space up to the range limit), so NaN becomes +inf here. The
-pedestrian tracks and the goal come in the odometry frame, the robot's velocity from the base's
-measured (v, ω), exactly the inputs the runtime loop gives the builder.
+The laser ranges are the robot's (`World.robot_scan()`, as `SimRobot` reports them): a beam
+with no return within range is +inf, free space up to the range limit. The pedestrian tracks
+and the goal come in the odometry frame, the robot's velocity from the base's measured (v, ω),
+exactly the inputs the runtime loop gives the builder.
 
 This module must not import torch: `sli-eval --model` uses it.
 """
@@ -28,8 +28,7 @@ class SimObserver:
 
     def observe(self, world: World) -> Observation:
         p = world.params
-        ranges = world.scan()
-        np.nan_to_num(ranges, copy=False, nan=np.inf)
+        ranges = world.robot_scan()
         _, _, positions, velocities = world.tracks()
         return self.builder.build(
             ranges,
