@@ -16,11 +16,10 @@ import argparse
 import os
 import platform
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from timing import wall_and_cpu_us
 
 from sli.drivers.hokuyo.emulator import MODELS, sample_md_scan_bytes
 from sli.drivers.hokuyo.geometry import ScanGeometry
@@ -30,19 +29,6 @@ from sli.drivers.kobuki.parser import feedback_parser
 ROOT = Path(__file__).resolve().parents[1]
 FRAME = "kobuki/feedback_real_1.bin"
 WARMUP = 500
-
-
-def time_calls(call: Callable[[], object], n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Wall and thread-CPU microseconds of `n` calls, after a warm-up."""
-    for _ in range(WARMUP):
-        call()
-    wall, cpu = np.empty(n), np.empty(n)
-    for i in range(n):
-        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
-        call()
-        wall[i] = (time.perf_counter_ns() - start) / 1e3
-        cpu[i] = (time.thread_time_ns() - start_cpu) / 1e3
-    return wall, cpu
 
 
 def summary(name: str, wall: np.ndarray, cpu: np.ndarray, target_us: float) -> float:
@@ -82,14 +68,14 @@ def main() -> int:
         f"{os.cpu_count()} CPUs visible (shared machine: wall times are noisy)"
     )
     print(f"kobuki frame: {len(frame)} bytes; UTM-30LX MD reply: {len(raw)} bytes, 1081 steps")
-    wall, cpu = time_calls(lambda: parser.feed(frame), args.calls)
+    wall, cpu = wall_and_cpu_us(lambda: parser.feed(frame), args.calls, WARMUP)
     if parser.counters.total_errors() or parser.buffered:
         print("error: the streaming parser lost frames while timed", file=sys.stderr)
         return 1
     kobuki_us = summary("kobuki feedback frame (streaming parser)", wall, cpu, 50)
-    wall, cpu = time_calls(lambda: feedback_parser().feed(frame), args.calls // 4)
+    wall, cpu = wall_and_cpu_us(lambda: feedback_parser().feed(frame), args.calls // 4, WARMUP)
     summary("kobuki feedback frame (fresh parser each call)", wall, cpu, 50)
-    wall, cpu = time_calls(lambda: decode_scan_reply(raw, geometry), args.scan_calls)
+    wall, cpu = wall_and_cpu_us(lambda: decode_scan_reply(raw, geometry), args.scan_calls, WARMUP)
     utm_us = summary("UTM-30LX scan decode", wall, cpu, 300)
     print(f"kobuki_frame_us={kobuki_us:.2f} utm_scan_us={utm_us:.2f}")
     return 0

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import numpy as np
+from timing import wall_and_cpu_us
 
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.spec import SPEC_V1, ObsSpec
@@ -75,18 +75,6 @@ def room_scan(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return ranges.astype(np.float32), angles
 
 
-def timings_us(fn, ticks: int) -> tuple[np.ndarray, np.ndarray]:
-    """Wall-clock and on-CPU time per call, µs. On a loaded machine the two differ by the time
-    the process was descheduled; the CPU figure is the cost of the work itself."""
-    wall, cpu = np.empty(ticks), np.empty(ticks)
-    for i in range(ticks):
-        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
-        fn()
-        cpu[i] = (time.thread_time_ns() - start_cpu) / 1e3
-        wall[i] = (time.perf_counter_ns() - start) / 1e3
-    return wall, cpu
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=5000)
@@ -111,9 +99,9 @@ def main() -> None:
         ray_march_sensor_map(ranges, angles, **scan_args)
 
     build()  # warm-up
-    full, full_cpu = timings_us(build, args.ticks)
-    sensor, sensor_cpu = timings_us(sensor_only, args.ticks)
-    ref, ref_cpu = timings_us(reference, args.reference_ticks)
+    full, full_cpu = wall_and_cpu_us(build, args.ticks)
+    sensor, sensor_cpu = wall_and_cpu_us(sensor_only, args.ticks)
+    ref, ref_cpu = wall_and_cpu_us(reference, args.reference_ticks)
     reference_map = ray_march_sensor_map(ranges, angles, **scan_args)
     diff = int(np.count_nonzero(builder.sensor_map[0, 0] != reference_map))
 
