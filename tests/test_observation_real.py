@@ -7,6 +7,7 @@ from __future__ import annotations
 import gzip
 import importlib.util
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +28,15 @@ FOOTPRINT = (
 
 
 def load_reference():
-    spec = importlib.util.spec_from_file_location(
-        "bench_observation", ROOT / "benchmarks" / "observation.py"
-    )
+    """The benchmark's ray march, loaded as the script runs: its folder on the import path."""
+    benchmarks = ROOT / "benchmarks"
+    spec = importlib.util.spec_from_file_location("bench_obs", benchmarks / "observation.py")
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    sys.path.insert(0, str(benchmarks))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(benchmarks))
     return module.ray_march_sensor_map
 
 
