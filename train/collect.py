@@ -15,8 +15,6 @@ Episodes run in worker processes; each episode depends on its seed only.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -29,6 +27,7 @@ from sli.sim.world import World
 from sli.train.arrays import Columns, concat
 from sli.train.labels import SCENARIO_CODES, SOURCES
 from sli.train.oracle import BEEP, OracleConfig, OracleLabeller
+from sli.train.processes import worker_context
 from sli.train.simobs import SimObserver, encode_sensor_map
 
 TRAIN_SEED_BASE = 1_000_000
@@ -156,10 +155,7 @@ def _map(jobs, config, make_driver, workers) -> Iterator:
         _init(config, make_driver)
         yield from map(_episode, jobs)
         return
-    # A learned driver runs torch in the workers: torch's thread pools do not survive fork.
-    fork = os.name == "posix" and make_driver is None
-    context = multiprocessing.get_context("fork" if fork else "spawn")
-    with context.Pool(workers, initializer=_init, initargs=(config, make_driver)) as pool:
+    with worker_context().Pool(workers, initializer=_init, initargs=(config, make_driver)) as pool:
         yield from pool.imap(_episode, jobs, chunksize=1)
 
 

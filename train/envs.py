@@ -13,7 +13,6 @@ Reward (the authors' reference, per control step):
 
 from __future__ import annotations
 
-import multiprocessing
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +20,7 @@ import numpy as np
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
+from sli.train.processes import worker_context
 from sli.train.simobs import SimObserver
 
 
@@ -143,7 +143,7 @@ class VecEnv:
         if workers == 0:
             self._local = [Env(config, i, n, self.starts[i]) for i in range(n)]
             return
-        context = multiprocessing.get_context("spawn")
+        context = worker_context()
         for group in self.groups:
             parent, child = context.Pipe()
             args = (child, config, group, n, [self.starts[i] for i in group])

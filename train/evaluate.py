@@ -14,7 +14,6 @@ This module must not import torch: the expert path of `sli-eval` runs without it
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -26,6 +25,7 @@ from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.trace import EpisodeTrace
 from sli.sim.world import World
+from sli.train.processes import worker_context
 
 Planner = Callable[[World], tuple[float, float, float | None]]
 BEEP_THRESHOLD = 0.5  # the sli interaction beeps when the model's probability reaches this
@@ -131,9 +131,8 @@ def evaluate(
         _init_worker(*init)
         yield from map(_run_seed, seeds)
         return
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
     chunk = max(1, min(16, episodes // (4 * workers)))
-    with context.Pool(workers, initializer=_init_worker, initargs=init) as pool:
+    with worker_context().Pool(workers, initializer=_init_worker, initargs=init) as pool:
         yield from pool.imap(_run_seed, seeds, chunksize=chunk)
 
 
