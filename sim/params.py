@@ -45,7 +45,8 @@ class SimParams:
     ped_pref_speed_min: float = 0.6  # m/s, preferred speed sampled uniformly per pedestrian
     ped_pref_speed_max: float = 1.0  # m/s
     ped_goal_tolerance: float = 0.3  # m, a pedestrian has arrived this close to its goal
-    ped_sees_robot: bool = True  # the robot is an ORCA agent the pedestrians avoid
+    # The paper's regime (L2B): pedestrians do not avoid the robot; only its beep moves them.
+    ped_sees_robot: bool = False  # True: the robot is an ORCA agent the pedestrians avoid
     ped_robot_margin: float = 0.1  # m added to the robot's radius in the pedestrians' ORCA
     orca_neighbor_dist: float = 5.0  # m
     orca_max_neighbors: int = 10

@@ -44,9 +44,13 @@ def test_pedestrians_walk_to_their_goal_and_stop():
     assert np.hypot(*world.ped_vel[0]) < 0.05
 
 
-def test_pedestrian_avoids_a_standing_robot():
+def test_pedestrian_that_sees_the_robot_avoids_it_standing():
     world = custom_world(
-        robot_pose=(0.0, 0.0, 0.0), goal=FAR_GOAL, ped_pos=[(-4.0, 0.02)], ped_goals=[(4.0, 0.0)]
+        robot_pose=(0.0, 0.0, 0.0),
+        goal=FAR_GOAL,
+        ped_pos=[(-4.0, 0.02)],
+        ped_goals=[(4.0, 0.0)],
+        params=SimParams(ped_sees_robot=True),
     )
     for _ in range(120):
         world.step(0.0, 0.0)
@@ -55,14 +59,9 @@ def test_pedestrian_avoids_a_standing_robot():
     assert world.ped_pos[0, 0] > 3.0
 
 
-def test_invisible_robot_is_walked_into():
-    params = SimParams(ped_sees_robot=False)
+def test_by_default_the_robot_is_invisible_and_walked_into():
     world = custom_world(
-        robot_pose=(0.0, 0.0, 0.0),
-        goal=FAR_GOAL,
-        ped_pos=[(-4.0, 0.0)],
-        ped_goals=[(4.0, 0.0)],
-        params=params,
+        robot_pose=(0.0, 0.0, 0.0), goal=FAR_GOAL, ped_pos=[(-4.0, 0.0)], ped_goals=[(4.0, 0.0)]
     )
     for _ in range(120):
         world.step(0.0, 0.0)

@@ -55,7 +55,7 @@ def test_commands_are_in_bounds_deterministic_and_leave_the_world_alone():
     )
 
 
-def test_good_baseline_on_random_episodes():
-    expert = ExpertPlanner()
-    outcomes = [_drive(make_world("random", seed), expert) for seed in range(12)]
+def test_good_baseline_on_random_episodes_among_pedestrians_that_yield():
+    expert, params = ExpertPlanner(), SimParams(ped_sees_robot=True)
+    outcomes = [_drive(make_world("random", seed, params), expert) for seed in range(12)]
     assert outcomes.count("success") >= 10

@@ -8,6 +8,7 @@ import pytest
 from sli.drivers.base import Odometry, Robot, SafetyInputs, Scan, Tracks
 from sli.drivers.sim_robot import SimRobot
 from sli.sim.geometry import Obstacles
+from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 
 T0 = 5_000_000_000
@@ -145,7 +146,8 @@ def test_episodes_goal_outcome_and_reset():
 
 
 def test_runs_out_of_time_to_timeout():
-    robot = SimRobot(seed=5)
+    # pedestrians that see the robot: nobody walks into it while it stands still
+    robot = SimRobot(seed=5, params=SimParams(ped_sees_robot=True))
     robot.poll(T0)
     robot.poll(T0 + 20_000_000_000)  # 20 s of standing still
     assert robot.episode_outcome() == "timeout"

@@ -97,3 +97,16 @@ def test_binary_metrics():
     assert m["accuracy"] == pytest.approx(0.6)
     assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
     assert m["f1"] == pytest.approx(2 / 3)
+
+
+def test_collection_beeps_by_its_rule_and_the_rule_keeps_people_off_the_robot():
+    def outcomes(beep: str) -> list[str]:
+        config = CollectConfig(sli_prob=0.0, beep=beep)
+        return [run_collect_episode("random", 1_000_000 + s, config)[2] for s in range(6)]
+
+    silent, beeping = outcomes("none"), outcomes("fd:1.0")
+    # pedestrians do not see the robot: silent, it is walked into; FD(1.0) keeps them away
+    assert silent.count("ped_collision") >= 1
+    assert beeping.count("ped_collision") < silent.count("ped_collision")
+    with pytest.raises(ValueError):
+        run_collect_episode("random", 0, CollectConfig(beep="loud"))

@@ -7,7 +7,8 @@ Per control step of an episode:
 - the driver's command (the expert's, or the learned planner's) is the planner's next command
   that the oracle labels the situation under (with probability `sli_prob`);
 - the robot executes the driver's command, perturbed with probability `noise_prob` (so the data
-  holds recoveries from mistakes), and beeps when the oracle said so.
+  holds recoveries from mistakes), and beeps when the oracle said so, or, on steps the oracle
+  does not label, when the `beep` rule (an `--interaction` value, e.g. "fd:1.0") says so.
 
 Training episodes use seeds from `TRAIN_SEED_BASE` up, far from the evaluation seeds (0..).
 Episodes run in worker processes; each episode depends on its seed only.
@@ -20,11 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sli.runtime.interaction import parse_interaction
 from sli.sim.expert import ExpertPlanner
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
 from sli.train.arrays import Columns, concat
+from sli.train.evaluate import decide_beep
 from sli.train.labels import SCENARIO_CODES, SOURCES
 from sli.train.oracle import BEEP, OracleConfig, OracleLabeller
 from sli.train.processes import worker_context
@@ -43,6 +46,9 @@ class CollectConfig:
     bc_stride: int = 2  # keep every k-th step as an imitation sample
     sli_prob: float = 0.35  # probability that a step is labelled by the oracle
     expert_prob: float = 0.0  # DAgger's beta: probability that the expert drives a step
+    # How the robot beeps on the steps the oracle does not label: a rule keeps the pedestrians,
+    # who do not see the robot, out of its way, as the SLI module will when the planner runs.
+    beep: str = "none"
     oracle: OracleConfig = field(default_factory=OracleConfig)
     params: SimParams = field(default_factory=SimParams)
 
@@ -54,6 +60,7 @@ def run_collect_episode(
     world = make_world(scenario, seed, config.params)
     expert, observer = ExpertPlanner(), SimObserver()
     oracle = OracleLabeller(config.oracle)
+    beep_rule = parse_interaction(config.beep)
     rng = np.random.default_rng([seed, 7])
     bc: dict[str, list] = {k: [] for k in ("sensor_map", "ped_map", "goal", "action")}
     sli: dict[str, list] = {k: [] for k in ("ped_map", "sensor_map", "command", "label")}
@@ -75,7 +82,7 @@ def run_collect_episode(
             command = target
         else:
             command = driver(world, (obs.sensor_map, obs.ped_map, obs.goal))
-        beep = False
+        beep = decide_beep(beep_rule, world, None)
         if rng.random() < config.sli_prob:
             decision = oracle.label(world, command)
             beep = decision.label == BEEP

@@ -47,15 +47,16 @@ class PipelineConfig:
     arch: str = "compact"
     seed: int = 0
     workers: int = 2
-    collect_episodes: int = 100  # per scenario, expert-driven
-    dagger_rounds: int = 2
-    dagger_episodes: int = 40  # per scenario and round
+    collect_episodes: int = 150  # per scenario, expert-driven
+    dagger_rounds: int = 3
+    dagger_episodes: int = 50  # per scenario and round
     dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
+    collect_beep: str = "fd:1.0"  # how the robot beeps while imitation data is collected
     label_episodes: int = 100  # per scenario, driven by the imitation planner
     label_prob: float = 0.5  # probability that a step of those episodes is labelled
     sl_samples: int = 10_000
-    bc: BCConfig = field(default_factory=BCConfig)
-    dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=3))
+    bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=12))
+    dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=4))
     sl: SLConfig = field(default_factory=SLConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
@@ -97,7 +98,7 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         _write_json(summary_path, summary)
         log(f"[{name}] finished in {time.monotonic() - start:.0f} s")
 
-    collect_cfg = CollectConfig(sli_prob=0.0)
+    collect_cfg = CollectConfig(sli_prob=0.0, beep=config.collect_beep)
     stage("collect", out / "data/bc0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
     stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
     previous = out / "ckpt/bc.pt"
