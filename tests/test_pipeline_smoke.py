@@ -1,0 +1,72 @@
+"""`sli-train all --smoke`: every stage of the training pipeline on tiny sizes, end to end
+through the console entry point; a rerun resumes (every stage already done); the result ships
+through `tools/ship_model.py` as a model the runtime loads."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from sli.runtime.policy import Policy
+
+ROOT = Path(__file__).resolve().parent.parent
+STAGES = ["collect", "bc", "dagger1", "labels", "sl", "export", "ppo", "export_ppo"]
+OUTPUTS = [
+    "data/bc0.npz",
+    "data/bc1.npz",
+    "ckpt/bc.pt",
+    "ckpt/dagger1.pt",
+    "data/labels.npz",
+    "ckpt/imitation.pt",
+    "sl_metrics.json",
+    "model_imitation.onnx",
+    "ckpt/ppo.pt",
+    "ppo_log.csv",
+    "curves.png",
+    "model_ppo.onnx",
+]
+
+
+def _train(out: Path) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sli.train.cli", "all", "--smoke", "--out", str(out)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+
+def _ship(*args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(ROOT / "tools" / "ship_model.py"), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
+    out = tmp_path / "run"
+    first = _train(out)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert [p for p in OUTPUTS if not (out / p).is_file()] == []
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["stages"]) == STAGES
+    balance = summary["labels"]["balance"]
+    assert balance["beep"] + balance["no_beep"] == balance["samples"] > 0
+
+    again = _train(out)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stderr.count("done already") == len(STAGES)
+
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    done = _ship(str(out), "--stage", "ppo", "--into", str(shipped))
+    assert done.returncode == 0, done.stderr
+    policy = Policy.load(shipped / "default.onnx")
+    doc = json.loads((shipped / "default.json").read_text())
+    assert doc["file_sha256"] == policy.metadata["file_sha256"]
+    assert doc["stage"] == "ppo" and doc["ppo"] is not None and doc["arch"] == "compact"
+    assert set(doc["stages_seconds"]) == set(STAGES)
+
+
+def test_shipping_a_missing_model_is_one_line_and_writes_nothing(tmp_path):
+    done = _ship(str(tmp_path), "--into", str(tmp_path))
+    assert done.returncode == 2
+    assert done.stderr.startswith("ship_model: error: model not found")
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

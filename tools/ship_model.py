@@ -1,0 +1,80 @@
+"""Make a training run's exported model the package's default, with its provenance file.
+
+    .venv/bin/python tools/ship_model.py RUN_DIR [--stage imitation|ppo] [--table TABLE.json]
+                                         [--into DIR]
+
+RUN_DIR is an `sli-train all --out RUN_DIR` directory. The model is loaded by the runtime's
+policy loader first (a model the robot would refuse is never shipped); then `default.onnx` and
+`default.json` (sha256, stage, command, stage times, SL metrics, label balance, and the
+`sli-eval --table --json` aggregates when given) are replaced atomically in `runtime/models/`
+(or `--into DIR`). MODEL_CARD.md is written by hand from the same figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from sli.runtime.policy import Policy, PolicyError
+
+MODELS = Path(__file__).resolve().parent.parent / "runtime" / "models"
+
+
+def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dict:
+    summary = json.loads((run / "summary.json").read_text())
+    config = summary["config"]
+    doc = {
+        "file_sha256": policy.metadata["file_sha256"],
+        "stage": stage,
+        "command": summary["command"],
+        "seed": config["seed"],
+        "arch": config["arch"],
+        "stages_seconds": {k: v["seconds"] for k, v in summary["stages"].items()},
+        "sl_held_out": summary["sl"]["test"],
+        "label_balance": summary["sl"]["balance"],
+        "ppo": summary.get("ppo") if stage == "ppo" else None,
+        "model_card": "MODEL_CARD.md",
+    }
+    if table is not None:
+        runs = json.loads(table.read_text())["table"]
+        doc["table_ii"] = [
+            {"scenario": r["scenario"], "interaction": r["interaction"], **r["aggregate"]}
+            for r in runs
+        ]
+    return doc
+
+
+def replace(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="an sli-train all output directory")
+    parser.add_argument("--stage", choices=("imitation", "ppo"), default="imitation")
+    parser.add_argument("--table", type=Path, help="sli-eval --table --json output")
+    parser.add_argument("--into", type=Path, default=MODELS, help="default: runtime/models")
+    args = parser.parse_args()
+    model = args.run / f"model_{args.stage}.onnx"
+    try:
+        policy = Policy.load(model)
+        doc = provenance(args.run, args.stage, policy, args.table)
+    except (OSError, KeyError, ValueError, PolicyError) as e:
+        print(f"ship_model: error: {e}", file=sys.stderr)
+        return 2
+    replace(args.into / "default.onnx", lambda tmp: shutil.copyfile(model, tmp))
+    replace(
+        args.into / "default.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    )
+    print(f"shipped {model} ({model.stat().st_size} bytes, sha256 {doc['file_sha256'][:12]})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
