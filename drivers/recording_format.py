@@ -40,6 +40,10 @@ DEVICE_PROTOCOLS = {"kobuki": "kobuki", "hokuyo": "scip2"}
 DIRECTIONS = ("rx", "tx")
 
 RANGE_DECIMALS = 5  # scan ranges in JSON: 10 µm steps, far below any laser's resolution
+# Our addition to foxglove.LaserScan: indices of the `ranges` whose null means "nothing within
+# range" (+inf in a Scan) rather than an invalid reading (NaN). JSON has neither; a viewer
+# that does not know the field draws no point for either, as it should.
+NO_RETURN_FIELD = "no_return"
 
 
 class RecordingError(RuntimeError):
@@ -85,8 +89,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.LaserScan": _schema(
         "foxglove.LaserScan",
         "A planar laser scan; ranges in m at equally spaced angles from start_angle to "
-        "end_angle, null where the sensor gave no valid distance. range_min/range_max are "
-        "sli additions (sensor limits, m).",
+        "end_angle, null where the sensor gave no valid distance. range_min/range_max "
+        "(sensor limits, m) and no_return are sli additions.",
         {
             "timestamp": _TIME,
             "frame_id": {"type": "string"},
@@ -97,6 +101,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "intensities": {"type": "array", "items": {"type": "number"}},
             "range_min": {"type": "number"},
             "range_max": {"type": "number"},
+            NO_RETURN_FIELD: {
+                "type": "array",
+                "items": {"type": "integer", "minimum": 0},
+                "description": "indices (ascending) of the null ranges that mean nothing "
+                "within range_max (free space); every other null is an invalid reading. "
+                "Absent in recordings made before it existed: there every null is invalid.",
+            },
         },
     ),
     "foxglove.FrameTransform": _schema(
@@ -175,6 +186,8 @@ def dumps(obj: Any) -> bytes:
 
 
 def scan_json(scan: Scan, frame_id: str = LASER_FRAME) -> dict[str, Any]:
+    """`foxglove.LaserScan` JSON of a Scan: NaN and +inf both become null (JSON has neither),
+    the +inf ones listed in `no_return`, so that `scan_from_json` restores them."""
     ranges = np.round(np.asarray(scan.ranges, dtype=np.float64), RANGE_DECIMALS)
     valid = np.isfinite(ranges)
     values: list[float | None] = ranges.tolist()
@@ -195,12 +208,15 @@ def scan_json(scan: Scan, frame_id: str = LASER_FRAME) -> dict[str, Any]:
         "intensities": [],
         "range_min": float(scan.range_min),
         "range_max": float(scan.range_max),
+        NO_RETURN_FIELD: np.flatnonzero(np.isposinf(ranges)).tolist(),
     }
 
 
 def scan_from_json(msg: dict[str, Any]) -> Scan:
     """A Scan from a `foxglove.LaserScan` message (ours or anyone's): null, NaN-like and
-    out-of-limit ranges become NaN."""
+    out-of-limit ranges become NaN, except the nulls that `no_return` lists, which become +inf.
+    A message without `no_return` (older recordings, other writers) reads as before: every null
+    NaN. A `no_return` index that is out of bounds or names a non-null range is a ValueError."""
     raw = msg["ranges"]
     ranges = np.array([np.nan if r is None else r for r in raw], dtype=np.float32)
     n = len(ranges)
@@ -209,7 +225,19 @@ def scan_from_json(msg: dict[str, Any]) -> Scan:
     range_max = float(msg.get("range_max", math.inf))
     with np.errstate(invalid="ignore"):
         ranges[(ranges < range_min) | (ranges > range_max)] = np.nan
+    no_return = msg.get(NO_RETURN_FIELD)
+    if no_return is not None:
+        ranges[_no_return_indices(no_return, raw)] = np.inf
     return Scan(ranges, angles, time_ns(msg["timestamp"]), range_min, range_max)
+
+
+def _no_return_indices(indices: Any, raw: list[Any]) -> list[int]:
+    if not isinstance(indices, list):
+        raise ValueError(f"{NO_RETURN_FIELD} is not a list")
+    for i in indices:
+        if type(i) is not int or not 0 <= i < len(raw) or raw[i] is not None:
+            raise ValueError(f"{NO_RETURN_FIELD} index {i!r} does not name a null range")
+    return indices
 
 
 def odometry_json(odom: Odometry) -> dict[str, Any]:
