@@ -103,8 +103,13 @@ def test_md_scans_arrive_at_the_scan_rate_with_correct_ranges_and_stamps(rig, mo
         assert abs(scan.stamp_ns - record.step0_ns) < STAMP_TOLERANCE_NS
         sent = record.values
         valid = (sent >= geometry.dmin_mm) & (sent <= geometry.dmax_mm)
-        assert np.array_equal(np.isnan(scan.ranges), ~valid)
+        no_return = sent == 1 if model == "UTM-30LX" else np.zeros_like(valid)  # its code 1
+        assert np.array_equal(np.isposinf(scan.ranges), no_return)
+        assert np.array_equal(np.isnan(scan.ranges), ~valid & ~no_return)
         np.testing.assert_allclose(scan.ranges[valid], sent[valid] / 1000.0, rtol=1e-6)
+    # the emulator's room has a doorway (nothing within range) and a glass pane (invalid)
+    assert np.isnan(scan.ranges).any()
+    assert np.isposinf(scan.ranges).any() == (model == "UTM-30LX")
     scan = seen[-1][0]
     assert scan.angles[0] == pytest.approx(geometry.step_angle(geometry.amin), abs=1e-6)
     assert scan.angles[-1] == pytest.approx(geometry.step_angle(geometry.amax), abs=1e-6)

@@ -54,7 +54,8 @@ def test_gd_needs_the_laser_and_returns_the_scripted_ranges(utm):
     values = scan.values()
     valid = np.isfinite(expected)
     np.testing.assert_array_equal(values[valid], np.round(expected[valid] * 1000))
-    assert set(values[~valid].tolist()) == {1}  # UTM-30LX "no object" code
+    assert set(values[np.isposinf(expected)].tolist()) == {1}  # UTM-30LX "no object" code
+    assert set(values[np.isnan(expected)].tolist()) == {5}  # "other errors"
     (clustered,) = link.ask(b"GD0000108003")
     assert len(clustered.values()) == 361
 

@@ -55,20 +55,23 @@ def replay_all(path: Path, step_ns: int = 1_000_000) -> tuple[ReplayRobot, Repla
     return robot, out
 
 
-def recorded_readings(path: Path) -> tuple[list[Scan], list[Odometry]]:
-    """What the live drivers published, as the recorder wrote it (decoded messages)."""
-    scans, odometry = [], []
+def recorded_readings(path: Path) -> tuple[list[Scan], list[Odometry], bool]:
+    """What the live drivers published, as the recorder wrote it (decoded messages), and
+    whether the scans keep no-returns apart from invalid readings (the `no_return` field)."""
+    scans, odometry, lossless = [], [], True
     with RecordingReader(path) as reader:
         for m in reader.messages():
             if m.channel.topic == "/scan":
-                scans.append(scan_from_json(json.loads(m.data)))
+                msg = json.loads(m.data)
+                lossless = lossless and "no_return" in msg
+                scans.append(scan_from_json(msg))
             elif m.channel.topic == "/odom":
                 odometry.append(odometry_from_json(json.loads(m.data)))
-    return scans, odometry
+    return scans, odometry, lossless
 
 
 def assert_replay_matches_recording(path: Path) -> Replayed:
-    live_scans, live_odom = recorded_readings(path)
+    live_scans, live_odom, lossless = recorded_readings(path)
     robot, replayed = replay_all(path)
     robot.close()
     assert live_scans and replayed.scans
@@ -77,8 +80,12 @@ def assert_replay_matches_recording(path: Path) -> Replayed:
         i = int(np.argmin(np.abs(stamps - live.stamp_ns)))
         assert abs(int(stamps[i]) - live.stamp_ns) <= STAMP_TOLERANCE_NS
         again = replayed.scans[i]
-        assert np.array_equal(np.isnan(again.ranges), np.isnan(live.ranges))
-        ok = ~np.isnan(live.ranges)
+        if lossless:
+            assert np.array_equal(np.isnan(again.ranges), np.isnan(live.ranges))
+            assert np.array_equal(np.isposinf(again.ranges), np.isposinf(live.ranges))
+        else:  # written before `no_return`: the recorded nulls are the replay's NaN and +inf
+            assert np.array_equal(~np.isfinite(again.ranges), np.isnan(live.ranges))
+        ok = np.isfinite(live.ranges)
         assert np.allclose(again.ranges[ok], live.ranges[ok], atol=1e-5)
         assert np.allclose(again.angles, live.angles, atol=1e-6)
         assert (again.range_min, again.range_max) == (live.range_min, live.range_max)
@@ -94,6 +101,8 @@ def test_fixture_of_both_emulators_replays_what_the_drivers_published() -> None:
     replayed = assert_replay_matches_recording(TURTLEBOT)
     assert len(replayed.scans) >= 100  # 3 s at 40 Hz
     assert replayed.scans[0].ranges.shape == (1081,)
+    # its raw bytes carry the UTM-30LX's "no object" code: the codec reads it as +inf now
+    assert all(np.isposinf(s.ranges).sum() > 100 for s in replayed.scans)
     last = replayed.odometry[-1]
     assert last.v == pytest.approx(0.2, abs=0.02) and last.omega == pytest.approx(0.4, abs=0.05)
     assert np.hypot(last.x, last.y) > 0.3  # it drove an arc
@@ -126,6 +135,8 @@ def test_live_round_trip_over_ptys(tmp_path: Path) -> None:
     replayed = assert_replay_matches_recording(path)
     assert len(replayed.scans) >= 40
     assert replayed.odometry[-1].yaw < -0.1  # turned clockwise
+    last = replayed.scans[-1]  # the room's doorway and glass pane, kept apart
+    assert np.isposinf(last.ranges).any() and np.isnan(last.ranges).any()
 
 
 def test_turtlebot_recorded_as_the_runtime_does_replays_the_same(tmp_path: Path) -> None:

@@ -171,10 +171,45 @@ def test_geometry_comes_from_pp_for_both_models():
 def test_error_codes_are_never_distances():
     utm = ScanGeometry.from_pp(MODELS["UTM-30LX"].pp)
     ranges = utm.ranges_m(np.array([1, 2, 3, 4, 5, 22, 23, 1000, 60000, 60001]))
-    assert np.isnan(ranges[:6]).all()
+    assert ranges[0] == np.inf  # code 1: "no object in the range", free space
+    assert np.isnan(ranges[1:6]).all()  # too near, interference, near-range, other, < DMIN
     assert ranges[6:9].tolist() == pytest.approx([0.023, 1.0, 60.0])
-    assert np.isnan(ranges[9])
+    assert np.isnan(ranges[9])  # beyond DMAX: not a distance the sensor vouches for
     assert ranges.dtype == np.float32
+
+
+def test_the_urg04lx_has_no_no_return_code():
+    urg = ScanGeometry.from_pp(MODELS["URG-04LX"].pp)
+    assert urg.no_return_code is None
+    ranges = urg.ranges_m(np.arange(0, 21))  # its codes are 0..19; 20 is DMIN
+    assert np.isnan(ranges[:20]).all() and ranges[20] == pytest.approx(0.02)
+    assert not np.isinf(ranges).any()
+
+
+@pytest.mark.parametrize(
+    ("modl", "code"),
+    [
+        ("UTM-30LX", 1),
+        ("UTM-30LX-EW", 1),  # a variant reports the family's name first
+        ("utm-30lx ", 1),
+        ("URG-04LX(Hokuyo Automatic Co.,Ltd.)", None),
+        ("UBG-04LX-F01", None),
+        ("", None),  # no MODL: the code table is unknown, every code stays invalid
+    ],
+)
+def test_the_code_table_follows_the_model_the_sensor_reports(modl, code):
+    pp = {**MODELS["UTM-30LX"].pp, "MODL": modl}
+    if not modl:
+        del pp["MODL"]
+    geometry = ScanGeometry.from_pp(pp)
+    assert geometry.no_return_code == code
+    assert (geometry.ranges_m(np.array([1]))[0] == np.inf) == (code == 1)
+
+
+def test_a_code_at_or_above_dmin_is_a_distance():
+    geometry = ScanGeometry.from_pp({**MODELS["UTM-30LX"].pp, "DMIN": "1"})
+    assert geometry.no_return_code is None
+    assert geometry.ranges_m(np.array([1]))[0] == pytest.approx(0.001)
 
 
 def test_decode_scan_reply_on_a_full_utm_scan():
@@ -183,7 +218,10 @@ def test_decode_scan_reply_on_a_full_utm_scan():
     stamp, ranges = decode_scan_reply(raw, geometry)
     assert ranges.shape == (1081,) and ranges.dtype == np.float32
     assert 0 <= stamp < 1 << 24
-    assert 0.05 < np.isnan(ranges).mean() < 0.2
+    assert 0.05 < np.isposinf(ranges).mean() < 0.15  # code 1
+    assert 0.02 < np.isnan(ranges).mean() < 0.08  # code 5, "other errors"
+    finite = ranges[np.isfinite(ranges)]
+    assert finite.min() >= 0.023 and finite.max() <= 60.0
     with pytest.raises(ScipError):
         decode_scan_reply(raw[:-5], geometry)
 

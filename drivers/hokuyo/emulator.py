@@ -44,7 +44,9 @@ from sli.drivers.hokuyo.scip import (
     with_checksum,
 )
 
-RangeSource = Callable[[int], np.ndarray]  # host ns of step 0 → metres over AMIN..AMAX
+# host ns of step 0 → metres over AMIN..AMAX in the `Scan` convention: +inf = nothing within
+# range, NaN = an invalid reading; each is sent as the model's error code for it
+RangeSource = Callable[[int], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,9 @@ class ModelSpec:
     pp: dict[str, str]
     vv: dict[str, str]
     boots_scip1: bool  # the URG-04LX powers up in SCIP 1.1
-    no_echo_code: int  # value sent for a step without a return
+    no_echo_code: int  # value sent where nothing is within range (+inf, or beyond DMAX)
     too_near_code: int  # value sent for a return closer than DMIN
+    invalid_code: int  # value sent for an invalid reading (NaN)
 
     @property
     def geometry(self) -> ScanGeometry:
@@ -82,8 +85,9 @@ MODELS: dict[str, ModelSpec] = {
             "SERI": "H0000001",
         },
         boots_scip1=False,
-        no_echo_code=1,
-        too_near_code=2,
+        no_echo_code=1,  # "no object in the range"
+        too_near_code=2,  # "object is too near"
+        invalid_code=5,  # "other errors"
     ),
     "URG-04LX": ModelSpec(
         name="URG-04LX",
@@ -105,15 +109,19 @@ MODELS: dict[str, ModelSpec] = {
             "SERI": "H0000002",
         },
         boots_scip1=True,
+        # Its code table has no "no object" (the driver reads every code as NaN); 0 ("possibly
+        # at 22 m") is the commonest code in the real capture in ../shared/data/hokuyo.
         no_echo_code=0,
         too_near_code=6,
+        invalid_code=10,  # "others"
     ),
 }
 
 
 def room_ranges(geometry: ScanGeometry) -> RangeSource:
-    """Scripted data: a static 6 m × 4 m room seen from 1 m off its centre, with a blind sector
-    (no return) behind a doorway, so valid and invalid steps both occur."""
+    """Scripted data: a static 6 m × 4 m room seen from 1 m off its centre, with a doorway
+    (nothing within range: +inf) on the left and a glass pane (invalid readings: NaN) on the
+    right, so distances, no-returns and invalid steps all occur."""
     n = geometry.n_steps
     angles = geometry.angles(geometry.amin, n).astype(np.float64)
     c, s = np.cos(angles), np.sin(angles)
@@ -122,6 +130,7 @@ def room_ranges(geometry: ScanGeometry) -> RangeSource:
         ty = np.where(s > 0, 2.0 / s, np.where(s < 0, -2.0 / s, np.inf))
     ranges = np.minimum(tx, ty)
     ranges[(angles > 0.9) & (angles < 1.1)] = np.inf  # doorway: nothing within range
+    ranges[(angles > -1.1) & (angles < -0.9)] = np.nan  # glass: no valid distance
     return lambda _t_ns: ranges
 
 
@@ -521,12 +530,12 @@ class HokuyoEmulator:
 
     def _values(self, request: ScanRequest, step0_ns: int) -> np.ndarray:
         g = self.geometry
-        metres = np.asarray(self._ranges(step0_ns), dtype=np.float64)
-        mm = np.where(np.isfinite(metres), np.round(metres * 1000.0), np.inf)
-        codes = np.where(
-            mm > g.dmax_mm,
-            self.spec.no_echo_code,
-            np.where(mm < g.dmin_mm, self.spec.too_near_code, mm),
+        mm = np.round(np.asarray(self._ranges(step0_ns), dtype=np.float64) * 1000.0)
+        spec = self.spec
+        codes = np.select(
+            [np.isnan(mm), mm > g.dmax_mm, mm < g.dmin_mm],
+            [spec.invalid_code, spec.no_echo_code, spec.too_near_code],
+            mm,
         )
         steps = codes[request.start - g.amin : request.end - g.amin + 1]
         c = max(request.cluster, 1)
@@ -587,13 +596,15 @@ class HokuyoEmulator:
 
 
 def sample_md_scan_bytes(model: str = "UTM-30LX", seed: int = 0) -> bytes:
-    """Raw bytes of one MD scan reply over the model's full field of view, with random ranges
-    (some invalid), as the benchmarks feed the decoder."""
+    """Raw bytes of one MD scan reply over the model's full field of view, with random ranges,
+    about 10 % "nothing within range" and 5 % invalid, as the benchmarks feed the decoder."""
     spec = MODELS[model]
     g = spec.geometry
     rng = np.random.default_rng(seed)
     values = rng.integers(g.dmin_mm, g.dmax_mm, g.n_steps)
-    values[rng.random(g.n_steps) < 0.1] = spec.no_echo_code
+    draw = rng.random(g.n_steps)
+    values[draw < 0.1] = spec.no_echo_code
+    values[(draw >= 0.1) & (draw < 0.15)] = spec.invalid_code
     echo = ScanRequest("MD", g.amin, g.amax, 1, 0, 0).command()
     return encode_reply(echo, "99", scan_data_lines(int(rng.integers(0, 1 << 24)), values, 3))
 

@@ -1,7 +1,13 @@
-"""Scan geometry from a sensor's PP reply: step angles, valid distances, scan period.
+"""Scan geometry from a sensor's PP reply: step angles, valid distances, scan period, and what
+the sensor's error codes mean.
 
-Nothing here is model-specific: every number comes from the PP parameters the sensor reports,
-so one driver serves the UTM-30LX (1081 steps, 40 Hz) and the URG-04LX (682 steps, 10 Hz).
+Every number comes from the PP parameters the sensor reports, so one driver serves the
+UTM-30LX (1081 steps, 40 Hz) and the URG-04LX (682 steps, 10 Hz). The one model-dependent
+fact is which error code means "no object within range": Hokuyo's SCIP 2.0 specification
+(C-42-03320B) gives two code tables. The UTM-30LX's (its Table 4) has code 1 "no object in
+the range"; the URG-04LX / UBG-04LX-F01 / UHG-08LX table (Table 3) has no such code (its 0 is
+"detected object is possibly at 22 m", 1-2 "reflected light has low intensity", the rest
+errors). The table is chosen by the model name the sensor reports in PP (MODL).
 """
 
 from __future__ import annotations
@@ -16,6 +22,18 @@ from sli.drivers.hokuyo.scip import ScipError
 
 _INT = re.compile(r"-?\d+")
 _PP_KEYS = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
+
+# PP MODL prefix -> the value that means "no object within range" (Table 4 of the SCIP 2.0
+# specification). Variants that report a MODL starting with the prefix (UTM-30LX-EW, -F)
+# share the UTM-30LX's code table. Every other model: every error code is an invalid step.
+NO_RETURN_CODES = {"UTM-30LX": 1}
+
+
+def no_return_code_of(model: str) -> int | None:
+    """The error code that means "nothing within range" for a sensor whose PP MODL is
+    `model`, or None when its code table has none (or the model is unknown)."""
+    name = model.strip().upper()
+    return next((c for prefix, c in NO_RETURN_CODES.items() if name.startswith(prefix)), None)
 
 
 def _leading_int(params: dict[str, str], key: str) -> int:
@@ -38,10 +56,15 @@ class ScanGeometry:
     afrt: int  # step pointing straight ahead
     scan_rpm: int
     model: str = ""
+    no_return_code: int | None = None  # error code for "no object within range" (-> +inf)
 
     @classmethod
     def from_pp(cls, params: dict[str, str]) -> ScanGeometry:
         values = {key: _leading_int(params, key) for key in _PP_KEYS}
+        model = params.get("MODL", "").strip()
+        code = no_return_code_of(model)
+        if code is not None and code >= values["DMIN"]:
+            code = None  # a value at or above DMIN is a distance, never a code
         geometry = cls(
             dmin_mm=values["DMIN"],
             dmax_mm=values["DMAX"],
@@ -50,7 +73,8 @@ class ScanGeometry:
             amax=values["AMAX"],
             afrt=values["AFRT"],
             scan_rpm=values["SCAN"],
-            model=params.get("MODL", "").strip(),
+            model=model,
+            no_return_code=code,
         )
         if not (
             0 < geometry.dmin_mm < geometry.dmax_mm
@@ -91,7 +115,11 @@ class ScanGeometry:
         return ((centres - self.afrt) * (2.0 * math.pi / self.ares)).astype(np.float32)
 
     def ranges_m(self, values: np.ndarray) -> np.ndarray:
-        """float32 metres; NaN where the value is an error code (< DMIN) or beyond DMAX."""
+        """float32 metres (the `Scan` convention): +inf where the value is the model's "no
+        object within range" code, NaN where it is any other error code (< DMIN) or lies
+        beyond DMAX."""
         ranges = values.astype(np.float32) * np.float32(0.001)
         ranges[(values < self.dmin_mm) | (values > self.dmax_mm)] = np.nan
+        if self.no_return_code is not None:
+            ranges[values == self.no_return_code] = np.inf
         return ranges

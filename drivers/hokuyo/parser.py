@@ -275,9 +275,10 @@ class ReplyParser:
 
 
 def decode_scan_reply(raw: bytes, geometry: ScanGeometry) -> tuple[int, np.ndarray]:
-    """Decode one complete scan reply from raw bytes: (sensor ms, float32 ranges in m, NaN =
-    invalid). The whole receive path (line split, checksums, layout, decode) in one call, as
-    the benchmarks time it; raises ScipError if `raw` holds no intact scan."""
+    """Decode one complete scan reply from raw bytes: (sensor ms, float32 ranges in m, +inf =
+    no object within range, NaN = invalid; `ScanGeometry.ranges_m`). The whole receive path
+    (line split, checksums, layout, decode) in one call, as the benchmarks time it; raises
+    ScipError if `raw` holds no intact scan."""
     parser = ReplyParser()
     for reply in parser.feed(raw):
         if reply.scan is not None and reply.timestamp is not None:
