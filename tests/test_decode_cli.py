@@ -6,6 +6,9 @@ import json
 import subprocess
 import sys
 
+from sli.drivers.hokuyo.emulator import MODELS, sample_md_scan_bytes
+from sli.drivers.hokuyo.scip import encode_reply, parameter_line
+
 DECODE = (sys.executable, "-m", "sli.drivers.decode_cli")
 
 
@@ -34,6 +37,7 @@ def test_real_urg04lx_reply(shared_data):
     assert reply["steps"] == len(reply["ranges"]) == 682
     valid = [r for r in reply["ranges"] if r is not None]
     assert valid and all(0.02 <= r <= 5.6 for r in valid)  # metres, URG-04LX limits
+    assert "no_return" not in reply  # no PP in the capture: no code table to read nulls by
     assert json.loads(result.stderr)["errors"]["checksum"] == 0
 
 
@@ -53,3 +57,20 @@ def test_missing_file_is_one_line_exit_2(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip().startswith("sli-decode: cannot read")
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_utm_no_returns_are_listed_beside_the_null_ranges(tmp_path):
+    pp = MODELS["UTM-30LX"].pp
+    capture = tmp_path / "utm.scip"
+    capture.write_bytes(
+        encode_reply(b"PP", "00", [parameter_line(k, v) for k, v in pp.items()])
+        + sample_md_scan_bytes("UTM-30LX", seed=1)
+    )
+    result = decode("scip", str(capture))
+    assert result.returncode == 0, result.stderr
+    _, scan = (json.loads(line) for line in result.stdout.splitlines())
+    no_return = scan["no_return"]
+    assert 50 < len(no_return) < 200  # about 10 % of 1081 steps
+    assert all(scan["ranges"][i] is None and scan["values"][i] == 1 for i in no_return)
+    other_nulls = [i for i, r in enumerate(scan["ranges"]) if r is None and i not in no_return]
+    assert other_nulls and all(scan["values"][i] != 1 for i in other_nulls)

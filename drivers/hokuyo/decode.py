@@ -1,9 +1,13 @@
 """Decode raw SCIP bytes (a capture of what a Hokuyo sent) into JSON-ready dicts.
 
-`sli-decode scip FILE` prints one of these per line. Ranges are metres with invalid steps as
-None: error codes below DMIN, and distances beyond DMAX. DMIN/DMAX and angles come from a PP
-reply earlier in the capture; without one, values below 20 mm (the smallest DMIN of the
-supported models: every documented error code is below it) are invalid and no angles are given.
+`sli-decode scip FILE` prints one of these per line. Ranges are metres with None (JSON null)
+for every step without a distance: error codes below DMIN, and distances beyond DMAX. Which of
+those nulls mean "no object within range" (+inf in a driver's Scan, free space) rather than an
+invalid reading is listed in `no_return` (step indices into `ranges`), the same convention as
+a recording's `/scan`. DMIN/DMAX, angles and the model's code table come from a PP reply earlier
+in the capture; without one, values below 20 mm (the smallest DMIN of the supported models:
+every documented error code is below it) are null, no angles are given and there is no
+`no_return` (the model, and so the meaning of its codes, is unknown).
 """
 
 from __future__ import annotations
@@ -78,4 +82,7 @@ def reply_record(reply: Reply, geometry: ScanGeometry | None = None) -> dict[str
     record["ranges"] = [
         None if v < dmin or (dmax is not None and v > dmax) else v / 1000.0 for v in raw
     ]
+    if geometry is not None:
+        code = geometry.no_return_code
+        record["no_return"] = [] if code is None else [i for i, v in enumerate(raw) if v == code]
     return record
