@@ -6,7 +6,9 @@ command it holds, the world advances to now, and the emulator's encoders and gyr
 motion the simulated robot really made (its acceleration limits, its pose). The world's bumper
 bits go back into the Kobuki's feedback. The Hokuyo emulator's ranges come from the simulator's
 laser at each scan's time (step 0): the robot pose is interpolated between the world's fine
-steps, and obstacles and pedestrians are taken as they were then.
+steps, and obstacles and pedestrians are taken as they were then; beams without a return are
++inf, as the simulated robot reports them, and reach the driver as +inf (the UTM-30LX's
+"no object" code on the wire).
 
 So `sli-runtime --robot kobuki` runs against the twin through the real drivers, serial code path
 and all, and the emulators' fault injection (garbage, bad checksums, stalls, unplug/replug)
@@ -163,13 +165,17 @@ class DigitalTwin:
         return ds / dt, dyaw / dt
 
     def _ranges(self, step0_ns: int) -> np.ndarray:
-        """Hokuyo range source: the simulated laser from where the robot was at `step0_ns`."""
+        """Hokuyo range source: the simulated laser from where the robot was at `step0_ns`, in
+        the robot's convention (`World.robot_scan`: a beam without a return is +inf, which the
+        emulated UTM-30LX sends as its "no object" code, so the driver reads +inf where the
+        simulated robot reports it)."""
         with self._lock:
             self._advance_to(min(step0_ns, time.monotonic_ns()))  # never ahead of real time
             pose, discs = self._at(step0_ns)
             circles = np.concatenate([self.world.obstacles.circles, discs])
             segments = self.world.obstacles.segments
-        return self._laser.scan(pose, circles, segments, self._laser_rng).astype(np.float64)
+        ranges = self._laser.scan(pose, circles, segments, self._laser_rng).astype(np.float64)
+        return np.nan_to_num(ranges, copy=False, nan=np.inf)
 
     # ----- world time (callers hold the lock) -----
 
