@@ -123,7 +123,8 @@ class KobukiReplay:
 class HokuyoReplay:
     """SCIP 2.0 bytes → scans, as `HokuyoDevice` publishes them.
 
-    Geometry comes from the recorded PP reply; the host clock from the recorded TM0/TM1/TM2
+    Geometry comes from the recorded PP reply, and with it the model's error-code table (a
+    UTM-30LX's "no object" is +inf, other codes NaN); the host clock from the recorded TM0/TM1/TM2
     exchange (the TM1 round trips use the stamps of the recorded command and reply, so replayed
     scan stamps match the live ones to within the few µs between a write and its tap). Scans
     count only while a scan stream is running: from an MD/MS command to the next QT (the driver

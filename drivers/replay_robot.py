@@ -11,7 +11,7 @@ Contract:
   driver's odometry and safety inputs; SCIP replies → scans with the geometry of the recorded PP
   reply and the clock of the recorded time sync. A device without raw bytes in the recording
   (an imported log, a simulator run) is replayed from its decoded messages (`/scan`, `/odom`,
-  `/safety`).
+  `/safety`); a scan's `no_return` nulls come back as +inf, its other nulls as NaN.
 - Readings are stamped on the caller's clock (recorded stamp mapped like the log time), so the
   loop's staleness checks see the recorded ages.
 - `set_velocity` and `beep` are kept in `commands` / `beeps` (for tests and reports), never

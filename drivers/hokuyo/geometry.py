@@ -24,8 +24,9 @@ _INT = re.compile(r"-?\d+")
 _PP_KEYS = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
 
 # PP MODL prefix -> the value that means "no object within range" (Table 4 of the SCIP 2.0
-# specification). Variants that report a MODL starting with the prefix (UTM-30LX-EW, -F)
-# share the UTM-30LX's code table. Every other model: every error code is an invalid step.
+# specification, which names the UTM-30LX only; a variant whose MODL starts with the name,
+# such as UTM-30LX-EW, is taken to share its table). Every other model: every error code is
+# an invalid step.
 NO_RETURN_CODES = {"UTM-30LX": 1}
 
 
