@@ -54,7 +54,7 @@ def test_the_laser_sees_the_world_from_where_the_robot_is(tmp_path):
             right = int(np.argmin(np.abs(scan.angles + math.pi / 2)))
             ahead = int(np.argmin(np.abs(scan.angles)))
             assert scan.ranges[left] == pytest.approx(1.75, abs=0.002)
-            assert np.isnan(scan.ranges[right])  # nothing within 30 m on the right
+            assert scan.ranges[right] == np.inf  # nothing within 30 m on the right: free
             assert scan.ranges[ahead] == pytest.approx(6.0, abs=0.002)
 
             # drive a curve, stop, and compare with the simulator's own laser at the pose
@@ -67,10 +67,11 @@ def test_the_laser_sees_the_world_from_where_the_robot_is(tmp_path):
             odom = bot.odometry()
             assert odom.x == pytest.approx(x, abs=0.01) and odom.y == pytest.approx(y, abs=0.01)
             assert odom.yaw == pytest.approx(yaw, abs=0.01)
-            expected = twin.world.scan()  # noise-free params: the exact ranges
+            expected = twin.world.robot_scan()  # noise-free params: the exact ranges
             got = bot.scan().ranges
-            assert np.array_equal(np.isnan(got), np.isnan(expected))
-            valid = ~np.isnan(got)
+            assert np.array_equal(np.isposinf(got), np.isposinf(expected))
+            assert not np.isnan(got).any()
+            valid = np.isfinite(got)
             assert np.abs(got[valid] - expected[valid]).max() <= 0.0006  # mm on the wire
         finally:
             bot.close()
