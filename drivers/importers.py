@@ -1,11 +1,12 @@
 """Import public laser logs into replay files: ROS 1 bags and CARMEN logs.
 
-- ROS 1 bag (`rosbags`): every `sensor_msgs/LaserScan` of one topic → `/scan`; ranges that are
-  not finite or lie outside [range_min, range_max] become invalid (NaN). Log time = the bag's
+- ROS 1 bag (`rosbags`): every `sensor_msgs/LaserScan` of one topic → `/scan`; +inf stays
+  "no return" (REP 117), other non-finite ranges and those outside [range_min, range_max]
+  become invalid (NaN). Log time = the bag's
   receive time, stamp = the header's acquisition time.
 - CARMEN log (plain or gzip): every `FLASER n r1..rn x y θ odom_x odom_y odom_θ ts host
   logger_ts` line → `/scan` (n beams over 180° from −90°, readings beyond `max_range_m` are
-  "no return" → NaN; SICK scanners write ≈ 81.9 m for them) and `/odom` (the odometry pose of
+  "no return" → +inf; SICK scanners write ≈ 81.9 m for them) and `/odom` (the odometry pose of
   the line, velocities from consecutive poses). Log time = logger_ts, stamp = ts. Other message
   types (ODOM, PARAM, RLASER, …) are counted and skipped: the FLASER lines carry the odometry
   that belongs to each scan.
@@ -140,8 +141,12 @@ def _scan_from_ros(msg: object, bag_ns: int) -> Scan:
     ranges = np.asarray(msg.ranges, dtype=np.float32).copy()  # type: ignore[attr-defined]
     n = len(ranges)
     lo, hi = float(msg.range_min), float(msg.range_max)  # type: ignore[attr-defined]
+    # REP 117: +inf is "no return" (free up to range_max) and stays; NaN, -inf ("too close") and
+    # readings outside [range_min, range_max] are invalid.
+    no_return = np.isposinf(ranges)
     with np.errstate(invalid="ignore"):
         ranges[~np.isfinite(ranges) | (ranges < lo) | (ranges > hi)] = np.nan
+    ranges[no_return] = np.inf
     angle_min = float(msg.angle_min)  # type: ignore[attr-defined]
     increment = float(msg.angle_increment)  # type: ignore[attr-defined]
     angles = (angle_min + increment * np.arange(n)).astype(np.float32)
@@ -209,7 +214,8 @@ def _flaser(words: list[str], number: int, path: Path, max_range_m: float) -> Ca
         raise ImportFailed(f"{where}: FLASER line with a non-finite number")
     if stamp_s < 0 or logger_s < 0:
         raise ImportFailed(f"{where}: FLASER timestamp before zero")
-    ranges[(ranges <= 0.0) | (ranges > max_range_m)] = np.nan
+    ranges[ranges > max_range_m] = np.inf  # "no return": free up to the range limit
+    ranges[ranges <= 0.0] = np.nan
     pose = (tail[0], tail[1], tail[2])
     odom = (tail[3], tail[4], tail[5])
     return CarmenScan(ranges, pose, odom, stamp_s, logger_s)

@@ -32,7 +32,7 @@ def decoded(path: Path, topic: str) -> list:
         ]
 
 
-def test_olin_bag_scans_in_metres_with_invalid_steps_as_nan(shared_data: Path, tmp_path: Path):
+def test_olin_bag_scans_in_metres_no_returns_as_inf_invalid_as_nan(shared_data: Path, tmp_path: Path):
     bag = shared_data / "laser" / "olin-urg04lx-lidar.bag"
     out = tmp_path / "olin.mcap"
     report = import_ros_bag(bag, out)
@@ -49,8 +49,10 @@ def test_olin_bag_scans_in_metres_with_invalid_steps_as_nan(shared_data: Path, t
         ]
     for (log_ns, scan), (bag_ns, msg) in zip(scans, raw, strict=True):
         ranges = np.asarray(msg.ranges)
+        no_return = np.isposinf(ranges)
         bad = ~np.isfinite(ranges) | (ranges < msg.range_min) | (ranges > msg.range_max)
-        assert np.array_equal(np.isnan(scan.ranges), bad)
+        assert np.array_equal(np.isposinf(scan.ranges), no_return)
+        assert np.array_equal(np.isnan(scan.ranges), bad & ~no_return)
         assert np.allclose(scan.ranges[~bad], ranges[~bad], atol=1e-5)
         assert log_ns == bag_ns
         assert scan.stamp_ns == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
@@ -59,7 +61,9 @@ def test_olin_bag_scans_in_metres_with_invalid_steps_as_nan(shared_data: Path, t
     assert scan.angles[0] == pytest.approx(-math.pi / 2, abs=1e-6)
     assert scan.angles[-1] == pytest.approx(math.radians(89.648), abs=1e-4)
     assert (scan.range_min, scan.range_max) == pytest.approx((0.02, 5.6))
-    assert np.nanmin(scan.ranges) > 0.3 and np.nanmax(scan.ranges) <= 5.6
+    distances = scan.ranges[np.isfinite(scan.ranges)]
+    assert distances.min() > 0.3 and distances.max() <= 5.6
+    assert np.isposinf(scan.ranges).any()  # the bag's no-return beams
 
 
 def test_intel_log_scans_and_odometry(shared_data: Path, tmp_path: Path) -> None:
@@ -73,22 +77,24 @@ def test_intel_log_scans_and_odometry(shared_data: Path, tmp_path: Path) -> None
     assert len(scans) == len(odometry) == 910
     with gzip.open(log, "rt") as source:  # the log itself, to compare with
         lines = [w.split() for w in source if w.startswith("FLASER")]
-    nan_total = 0
+    no_return_total = 0
     for (_, scan), (_, odom), words in zip(scans, odometry, lines, strict=True):
         values = np.array(words[2:182], dtype=np.float64)
         no_return = values > 80.0
-        assert np.array_equal(np.isnan(scan.ranges), no_return)
+        assert np.array_equal(np.isposinf(scan.ranges), no_return)
+        assert not np.isnan(scan.ranges).any()
         assert np.allclose(scan.ranges[~no_return], values[~no_return], atol=1e-5)
-        nan_total += int(no_return.sum())
+        no_return_total += int(no_return.sum())
         x, y, yaw = (float(w) for w in words[185:188])  # odom_x odom_y odom_θ
         assert (odom.x, odom.y) == (x, y) and -math.pi <= odom.yaw <= math.pi
         assert math.remainder(odom.yaw - yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
         assert scan.stamp_ns == odom.stamp_ns == round(float(words[188]) * 1e9)
-    assert nan_total == 4172  # the log writes 81.83 m for "no return"
+    assert no_return_total == 4172  # the log writes 81.83 m for "no return"
     first = scans[0][1]
     assert first.angles[0] == pytest.approx(-math.pi / 2, abs=1e-6)
     assert first.angles[1] - first.angles[0] == pytest.approx(math.radians(1.0), abs=1e-6)
-    assert np.nanmax(np.concatenate([s.ranges for _, s in scans])) == pytest.approx(25.38)
+    all_ranges = np.concatenate([s.ranges for _, s in scans])
+    assert all_ranges[np.isfinite(all_ranges)].max() == pytest.approx(25.38)
     assert odometry[0][1].v == 0.0
     assert any(abs(o.omega) > 0.01 for _, o in odometry)  # velocities from consecutive poses
 
@@ -119,15 +125,15 @@ def _bag(path: Path, topics: dict[str, str], ranges: list[float] | None = None) 
     return path
 
 
-def test_invalid_ros_ranges_become_nan(tmp_path: Path) -> None:
+def test_ros_no_return_stays_inf_and_invalid_ranges_become_nan(tmp_path: Path) -> None:
     bag = _bag(
         tmp_path / "s.bag",
         {"/scan": "sensor_msgs/msg/LaserScan"},
-        [math.inf, math.nan, 0.05, 6.0, 1.5],
+        [math.inf, math.nan, 0.05, 6.0, -math.inf],
     )
     import_ros_bag(bag, tmp_path / "s.mcap")
     [(log_ns, scan)] = decoded(tmp_path / "s.mcap", "/scan")
-    assert np.isnan(scan.ranges[:4]).all() and scan.ranges[4] == pytest.approx(1.5)
+    assert scan.ranges[0] == np.inf and np.isnan(scan.ranges[1:]).all()
     assert np.allclose(scan.angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
     assert (log_ns, scan.stamp_ns) == (100_000_000_000, 100_000_000_005)
 
@@ -184,7 +190,7 @@ def test_plain_carmen_log(tmp_path: Path) -> None:
     report = import_carmen(log, tmp_path / "ok.mcap")
     assert (report.scans, report.skipped) == (1, {"PARAM": 1, "RLASER": 1})
     [(log_ns, scan)] = decoded(tmp_path / "ok.mcap", "/scan")
-    assert np.isnan(scan.ranges[2]) and scan.ranges[3] == 3.0
+    assert scan.ranges[2] == np.inf and scan.ranges[3] == 3.0  # 81.9 m: no return
     assert (scan.stamp_ns, log_ns) == (12_500_000_000, 12_600_000_000)
 
 
