@@ -32,7 +32,7 @@ def decoded(path: Path, topic: str) -> list:
         ]
 
 
-def test_olin_bag_scans_in_metres_no_returns_as_inf_invalid_as_nan(shared_data: Path, tmp_path: Path):
+def test_olin_bag_in_metres_no_returns_as_inf_invalid_as_nan(shared_data: Path, tmp_path: Path):
     bag = shared_data / "laser" / "olin-urg04lx-lidar.bag"
     out = tmp_path / "olin.mcap"
     report = import_ros_bag(bag, out)
