@@ -40,7 +40,8 @@ MAX_REASON_CHARS = 200
 
 SCAN_RANGE_ENCODING = "u16le_mm_b64"  # uint16 millimetres, 0 = no return
 MAPS_CHANNELS = ("sensor", "ped_occupancy", "ped_vx", "ped_vy")
-_MM_MAX = np.iinfo(np.uint16).max
+_MM_NO_RETURN = np.iinfo(np.uint16).max  # +inf: nothing within range
+_MM_MAX = _MM_NO_RETURN - 1  # finite ranges saturate here
 
 
 class PayloadError(ValueError):
@@ -126,11 +127,13 @@ class ScanEncoder:
             self._mm = np.empty(scan.ranges.size, "<u2")
         mm = self._metres
         np.multiply(scan.ranges, 1000.0, out=mm, casting="unsafe")
-        # No return (NaN, ±inf, ≤ 0) becomes 0; beyond 65.535 m saturates.
-        np.nan_to_num(mm, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(mm, 0.0, float(_MM_MAX), out=mm)
+        # Invalid (NaN, -inf, ≤ 0) becomes 0, no return (+inf) 65535; finite ranges saturate at
+        # 65.534 m.
+        np.nan_to_num(mm, copy=False, nan=0.0, posinf=float(_MM_NO_RETURN), neginf=0.0)
+        np.clip(mm, 0.0, float(_MM_NO_RETURN), out=mm)
         np.rint(mm, out=mm)
         self._mm[...] = mm
+        self._mm[(self._mm == _MM_NO_RETURN) & np.isfinite(scan.ranges)] = _MM_MAX
         header["stamp_ns"] = scan.stamp_ns
         header["range_min"] = _num(float(scan.range_min), 4)
         header["range_max"] = _num(float(scan.range_max), 4)
@@ -155,9 +158,11 @@ def scan_geometry(angles: np.ndarray) -> dict[str, Any]:
 
 
 def decode_scan(message: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """(ranges in m with NaN for no return, angles in rad) from a decoded `sli.scan/1` message."""
+    """(ranges in m: NaN where invalid, +inf where nothing was in range; angles in rad) from a
+    decoded `sli.scan/1` message."""
     mm = np.frombuffer(base64.b64decode(message["ranges"]), dtype="<u2")
     ranges = np.where(mm == 0, np.nan, mm / 1000.0)
+    ranges[mm == _MM_NO_RETURN] = np.inf
     if "angles" in message:
         angles = np.frombuffer(base64.b64decode(message["angles"]), dtype="<f4").astype(float)
     else:

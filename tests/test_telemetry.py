@@ -159,6 +159,7 @@ def test_scan_round_trip_in_millimetres_with_nan_for_no_return(link):
     ranges = np.linspace(0.05, 29.9, 1081).astype(np.float32)
     ranges[::10] = np.nan
     ranges[5] = np.inf
+    ranges[7] = 70.0  # beyond the encoding: saturates, and is still a distance
     scan = Scan(ranges, angles, stamp_ns=123_456, range_min=0.023, range_max=30.0)
     with Telemetry(robot, ROBOT, scan_hz=5.0) as tel:
         scans, _sub = subscribe(operator, tel, "scan")
@@ -170,9 +171,11 @@ def test_scan_round_trip_in_millimetres_with_nan_for_no_return(link):
     assert message["schema"] == "sli.scan/1" and message["stamp_ns"] == 123_456
     assert message["count"] == 1081 and message["range_max"] == 30.0
     got_ranges, got_angles = decode_scan(message)
-    no_return = ~np.isfinite(ranges)
-    assert np.array_equal(np.isnan(got_ranges), no_return)
-    assert np.allclose(got_ranges[~no_return], ranges[~no_return], atol=0.0005)
+    assert np.array_equal(np.isnan(got_ranges), np.isnan(ranges))
+    assert np.array_equal(np.isposinf(got_ranges), np.isposinf(ranges))
+    assert got_ranges[7] == pytest.approx(65.534)
+    valid = np.isfinite(ranges) & (ranges < 65.0)
+    assert np.allclose(got_ranges[valid], ranges[valid], atol=0.0005)
     assert np.allclose(got_angles, angles, atol=1e-6)
 
 
