@@ -375,6 +375,8 @@ class KobukiDriver:
         timed_out = now - at > self.config.command_timeout_s
         if timed_out:
             cmd = STOP
+        # Set before the write: whoever sees the stop on the wire also sees why.
+        self._timed_out = timed_out
         if cmd != self._sent or self._outbox or now >= self._next_send:
             extras = []
             while self._outbox:
@@ -382,7 +384,6 @@ class KobukiDriver:
             self._write(encode_records(cmd, *extras))
             self._sent = cmd
             self._next_send = now + self.config.send_period_s
-        self._timed_out = timed_out
 
     def _write(self, frame: bytes) -> None:
         assert self._ser is not None
