@@ -40,6 +40,7 @@ from sli.train.progress import Progress, log
 from sli.train.sl import SLConfig, calibrate, evaluate_sli, split_by_episode, train_sli
 
 SCENARIOS = ("random", "circular")
+MAX_LABEL_BATCHES = 4
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,10 @@ class PipelineConfig:
     dagger_rounds: int = 3
     dagger_episodes: int = 50  # per scenario and round
     dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
-    collect_beep: str = "fd:1.0"  # how the robot beeps while imitation data is collected
+    # How the robot beeps while imitation data is collected. With FD(1.0) the planner learns to
+    # rely on beeps; without ("none") it learned neither to dodge nor to rely on them, and did
+    # worse with SLI (random 0.30 against 0.47 success, circular 0.35 against 0.89; MODEL_CARD.md).
+    collect_beep: str = "fd:1.0"
     label_episodes: int = 100  # per scenario, driven by the imitation planner
     label_prob: float = 0.5  # probability that a step of those episodes is labelled
     sl_samples: int = 10_000
@@ -68,7 +72,7 @@ class PipelineConfig:
             dagger_rounds=1,
             dagger_episodes=1,
             label_episodes=2,
-            sl_samples=10_000,
+            sl_samples=100,
             bc=BCConfig(epochs=1),
             dagger_bc=BCConfig(epochs=1),
             sl=SLConfig(epochs=3),
@@ -176,11 +180,22 @@ def _dagger(
 
 def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
     cfg = CollectConfig(sli_prob=config.label_prob, bc_stride=10**9)
-    jobs = episode_jobs(SCENARIOS, config.label_episodes, TRAIN_SEED_BASE + 900_000)
-    bar = Progress("oracle labels", len(jobs))
     driver = PlannerDriver(load_checkpoint(planner_ckpt).planner)
-    _, labels, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
-    n = len(labels["label"])
+    batches, outcomes, n, episodes = [], [], 0, 0
+    # Episodes that end early (a collision) hold fewer situations: batches of label_episodes
+    # per scenario run until there are sl_samples.
+    for batch in range(MAX_LABEL_BATCHES):
+        base = TRAIN_SEED_BASE + 900_000 + batch * config.label_episodes
+        jobs = episode_jobs(SCENARIOS, config.label_episodes, base)
+        bar = Progress(f"oracle labels, batch {batch + 1}", len(jobs))
+        _, labels, done = collect(jobs, cfg, driver, config.workers, progress=bar.update)
+        batches.append(labels)
+        outcomes += done
+        episodes += len(jobs)
+        n += len(labels["label"])
+        if n >= config.sl_samples:
+            break
+    labels = arrays.concat(batches)
     if n > config.sl_samples:
         keep = np.sort(np.random.default_rng(config.seed).permutation(n)[: config.sl_samples])
         labels = arrays.take(labels, keep)
@@ -188,7 +203,7 @@ def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
     balance = class_balance(labels)
     log(f"labels: {balance}")
     return {
-        "episodes": len(jobs),
+        "episodes": episodes,
         "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
         "balance": balance,
         "oracle": cfg.oracle.to_dict(),
