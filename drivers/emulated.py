@@ -174,8 +174,8 @@ class DigitalTwin:
             pose, discs = self._at(step0_ns)
             circles = np.concatenate([self.world.obstacles.circles, discs])
             segments = self.world.obstacles.segments
-        ranges = self._laser.scan(pose, circles, segments, self._laser_rng).astype(np.float64)
-        return np.nan_to_num(ranges, copy=False, nan=np.inf)
+        ranges = self._laser.scan(pose, circles, segments, self._laser_rng, no_return=np.inf)
+        return ranges.astype(np.float64)
 
     # ----- world time (callers hold the lock) -----
 

@@ -2,9 +2,11 @@
 
 Each circle and segment shadows a window of beams that follows from its angular extent, so only
 (beam, object) pairs that can intersect are computed; a scatter-minimum keeps the nearest hit per
-beam. Beams without a hit, or out of [range_min, range_max], are NaN (no valid return), as in
-`sli.drivers.base.Scan`. Angles are counter-clockwise, 0 straight ahead, in the sensor frame,
-which is the robot frame (the sensor sits on the robot centre).
+beam. Beams closer than range_min (a sensor inside a disc) are NaN, an invalid reading; beams
+without a hit, or beyond range_max, are `no_return`: NaN by default, +inf as a robot reports
+them (`sli.drivers.base.Scan`: free space up to the range limit). Angles are
+counter-clockwise, 0 straight ahead, in the sensor frame, which is the robot frame (the sensor
+sits on the robot centre).
 """
 
 from __future__ import annotations
@@ -33,10 +35,12 @@ class Laser:
         circles: np.ndarray,
         segments: np.ndarray,
         rng: np.random.Generator | None = None,
+        no_return: float = np.nan,
     ) -> np.ndarray:
         """Ranges float32 [n] from a sensor at `pose` (x, y, yaw) that sees `circles` [C, 3]
         (cx, cy, r) and `segments` [S, 4] (x0, y0, x1, y1), in the world frame. Noise is drawn
-        from `rng` when given (and the noise std is non-zero)."""
+        from `rng` when given (and the noise std is non-zero); beams without a return within
+        range_max get `no_return`."""
         x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
         cos, sin = np.cos(yaw), np.sin(yaw)
         # Everything in the sensor frame: circle centres, segment end points.
@@ -83,7 +87,8 @@ class Laser:
         np.minimum.at(ranges, beams, t)
         if rng is not None and self.noise > 0.0:
             ranges += rng.normal(0.0, self.noise, self.n)
-        ranges[(ranges < self.range_min) | (ranges > self.range_max)] = np.nan
+        ranges[ranges > self.range_max] = no_return
+        ranges[ranges < self.range_min] = np.nan
         return ranges.astype(np.float32)
 
     def _windows(

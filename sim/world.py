@@ -362,15 +362,17 @@ class World:
             legs.append(np.column_stack([lx, ly, np.full(len(pos), p.leg_radius)]))
         return np.concatenate(legs)
 
-    def scan(self) -> np.ndarray:
-        """Laser ranges float32 [laser_beams] from the robot's pose now (NaN: no return)."""
+    def scan(self, no_return: float = np.nan) -> np.ndarray:
+        """Laser ranges float32 [laser_beams] from the robot's pose now (`no_return` where a
+        beam has no return within range, NaN where it is too near)."""
         circles = np.concatenate([self.obstacles.circles, self.pedestrian_discs()])
-        return self._laser.scan(self.robot[:3], circles, self.obstacles.segments, self.rng_sensor)
+        segments = self.obstacles.segments
+        return self._laser.scan(self.robot[:3], circles, segments, self.rng_sensor, no_return)
 
     def robot_scan(self) -> np.ndarray:
         """The scan as the robot reports it (sli.drivers.base.Scan): a beam with no return
         within range is +inf, free space up to the range limit, not NaN (invalid)."""
-        return np.nan_to_num(self.scan(), copy=False, nan=np.inf)
+        return self.scan(no_return=np.inf)
 
     def tracks(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Tracker report (stamp s, ids [n], positions [n, 2], velocities [n, 2]) in the

@@ -46,7 +46,7 @@ def simulated_ranges(seed: int = 3):
         due = int((step0_ns - start[0]) * 1e-9 / params.fine_step)
         if due > world.t:
             world.advance(due - world.t)
-        return world.scan()
+        return world.robot_scan()  # +inf = no return, as the robot reports it
 
     return ranges
 
