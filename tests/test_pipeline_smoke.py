@@ -5,6 +5,7 @@ through `tools/ship_model.py` as a model the runtime loads."""
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -70,3 +71,15 @@ def test_shipping_a_missing_model_is_one_line_and_writes_nothing(tmp_path):
     assert done.stderr.startswith("ship_model: error: model not found")
     assert len(done.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_shipping_a_run_without_its_summary_is_one_line_and_writes_nothing(tmp_path):
+    run, into = tmp_path / "run", tmp_path / "into"
+    run.mkdir()
+    into.mkdir()
+    shutil.copyfile(ROOT / "runtime" / "models" / "default.onnx", run / "model_imitation.onnx")
+    done = _ship(str(run), "--into", str(into))
+    assert done.returncode == 2
+    assert done.stderr.startswith("ship_model: error:") and "summary.json" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert list(into.iterdir()) == []
