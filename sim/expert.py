@@ -10,10 +10,13 @@ the command with the best score:
           + w_heading · how well the end pose faces the way to the goal
           − w_ped · closeness to pedestrians − w_obs · closeness to obstacles
           − w_collision · how early a predicted collision comes
+          − w_turn_change · how far the yaw rate moves from the current one
 
 Progress is measured on the shortest-path distance around the static obstacles (a grid
 cost-to-go, computed once per episode and cached), so a box between the robot and its goal is
-not a dead end. `ExpertPlanner().act(world) -> (v, ω)` is all it offers.
+not a dead end. The cost of changing the yaw rate keeps the expert turning one way round when
+both are about as good, so that a planner cloned from it does not learn their average (straight
+on). `ExpertPlanner().act(world) -> (v, ω)` is all it offers.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 
 from sli.sim.costmap import CostToGo
 from sli.sim.world import World
+
+FACING_SLACK = 0.15  # m: the cost-to-go grid's (0.1 m) error over a diagonal cell
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,7 @@ class ExpertConfig:
     w_ped: float = 1.0
     w_obs: float = 0.6
     w_collision: float = 4.0
+    w_turn_change: float = 0.4  # cost of a yaw-rate change of 2·w_max from the current one
     ped_hard_time: float = 0.6  # s, a predicted pedestrian hit this soon is all but forbidden
     reaction_time: float = 0.5  # s added to the braking time when judging obstacle hits
     heading_lookahead: float = 0.5  # m ahead of a pose where facing the path is judged
@@ -95,10 +101,11 @@ class ExpertPlanner:
         reached = arrives.any(axis=1)
         progress += c.w_arrival * np.where(reached, 1.0 - _first(arrives, 0) / self._steps, 0.0)
         # How well the robot faces the way to the goal, at its best moment before any hit.
-        ahead = points + c.heading_lookahead * np.stack([np.cos(heading), np.sin(heading)], -1)
-        facing = (d - cost_to_go(ahead)) / c.heading_lookahead
-        now_ahead = world.robot[:2] + c.heading_lookahead * np.array([np.cos(yaw), np.sin(yaw)])
-        facing_now = (d0 - float(cost_to_go(now_ahead))) / c.heading_lookahead
+        look = c.heading_lookahead
+        ahead = points + look * np.stack([np.cos(heading), np.sin(heading)], -1)
+        facing = _facing(d - cost_to_go(ahead), look)
+        now_ahead = world.robot[:2] + look * np.array([np.cos(yaw), np.sin(yaw)])
+        facing_now = _facing(d0 - float(cost_to_go(now_ahead)), look)
         facing = np.maximum(np.where(safe_until, facing, -np.inf).max(axis=1), facing_now)
         heading_term = np.where(reached, 1.0, facing)
         ped_cost = _closeness(ped_gap, c.ped_comfort) @ self._weights
@@ -118,6 +125,7 @@ class ExpertPlanner:
             - c.w_ped * ped_cost
             - c.w_obs * obs_cost
             - c.w_collision * (ped_hit_cost + obs_hit_cost)
+            - c.w_turn_change * np.abs(cand_w - w0) / (2.0 * p.w_max)
         )
         k = int(np.argmax(score))
         return float(cand_v[k]), float(cand_w[k])
@@ -161,6 +169,16 @@ def _ramp(start: float, targets: np.ndarray, up: float, down: float, t: np.ndarr
 def _first(flags: np.ndarray, none: int) -> np.ndarray:
     """Index of the first True per row of `flags` [K, H], or `none` where there is none."""
     return np.where(flags.any(axis=1), np.argmax(flags, axis=1), none)
+
+
+def _facing(drop: np.ndarray | float, lookahead: float) -> np.ndarray:
+    """How well a pose faces the way to the goal, from the fall of the cost-to-go over
+    `lookahead` m straight ahead of it: 1 along the path, -1 against it (or into an obstacle).
+    Along a free path the cost-to-go falls by at most the distance moved, plus the grid's
+    interpolation error; a larger fall means the point ahead lies across an obstacle, which
+    says nothing about the way round it, so it counts as 0."""
+    across = drop > lookahead + FACING_SLACK
+    return np.where(across, 0.0, np.clip(drop / lookahead, -1.0, 1.0))
 
 
 def _closeness(gap: np.ndarray, comfort: float) -> np.ndarray:

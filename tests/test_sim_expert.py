@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from sli.sim.expert import ExpertPlanner
+from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world, make_world
@@ -59,3 +59,30 @@ def test_good_baseline_on_random_episodes_among_pedestrians_that_yield():
     expert, params = ExpertPlanner(), SimParams(ped_sees_robot=True)
     outcomes = [_drive(make_world("random", seed, params), expert) for seed in range(12)]
     assert outcomes.count("success") >= 10
+
+
+def _yaw_rate_command(world, yaw_rate: float, config: ExpertConfig | None = None) -> float:
+    """The expert's ω in `world` while the robot already turns at `yaw_rate`."""
+    world.robot[4] = yaw_rate
+    return ExpertPlanner(config).act(world)[1]
+
+
+def test_keeps_turning_the_way_it_turns_when_both_ways_round_are_equal():
+    # A wall square across the way to a goal straight behind it: left and right round are
+    # equally short, so the robot should go on the way it already turns. (A heading score that
+    # counted facing straight through the wall as facing the path made it swap sides.)
+    wall = Obstacles(boxes=[[1.0, 0.0, 0.3, 1.6, 0.0]])
+    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=wall)
+    for config in (ExpertConfig(), ExpertConfig(w_turn_change=0.0)):
+        assert _yaw_rate_command(world, 0.4, config) > 0
+        assert _yaw_rate_command(world, -0.4, config) < 0
+
+
+def test_the_cost_of_changing_the_yaw_rate_settles_a_near_tie_for_the_current_turn():
+    # Facing the same wall while barely turning left: without the cost the sides are so close
+    # that the choice is arbitrary (the right turn wins); with it the robot goes on turning left.
+    wall = Obstacles(boxes=[[1.0, 0.0, 0.3, 1.6, 0.0]])
+    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=wall)
+    assert ExpertConfig().w_turn_change > 0
+    assert _yaw_rate_command(world, 0.02) > 0
+    assert _yaw_rate_command(world, 0.02, ExpertConfig(w_turn_change=0.0)) < 0
