@@ -15,7 +15,6 @@ from sli.sim.scenarios import make_world
 from sli.train.batches import mirror_action, mirror_goal, mirror_maps
 from sli.train.collect import CollectConfig, collect, run_collect_episode
 from sli.train.imitation import BCConfig, train_bc
-from sli.train.labels import SOURCES
 from sli.train.simobs import SimObserver, decode_sensor_map, encode_sensor_map
 from sli.train.sl import SLConfig, binary_metrics, split_by_episode, train_sli
 
@@ -111,20 +110,3 @@ def test_collection_beeps_by_its_rule_and_the_rule_keeps_people_off_the_robot():
     assert beeping.count("ped_collision") < silent.count("ped_collision")
     with pytest.raises(ValueError):
         run_collect_episode("random", 0, CollectConfig(beep="loud"))
-
-
-def test_the_oracle_rolls_out_with_the_planner_that_drives_the_episode():
-    episode_world, rollout_worlds = [], []
-
-    def straight(world, obs):
-        is_episode = not episode_world or world is episode_world[0]
-        (episode_world if is_episode else rollout_worlds).append(world)
-        return 0.4, 0.0
-
-    config = CollectConfig(params=SHORT, sli_prob=1.0, bc_stride=1, noise_prob=0.0)
-    bc, sli, _ = run_collect_episode("circular", 1_000_000, config, straight)
-    assert len(episode_world) == len(bc["action"])  # the driver drove every step ...
-    # ... and, from copies of the world, both rollouts of every situation within reach
-    rolled_out = int((sli["source"] != SOURCES.index("far")).sum())
-    assert rolled_out > 0
-    assert len(rollout_worlds) > 2 * rolled_out

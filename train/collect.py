@@ -5,8 +5,7 @@ Per control step of an episode:
 - the observation is rendered by `SimObserver` (the runtime's builder);
 - the expert's command is the imitation target (recorded every `bc_stride` steps);
 - the driver's command (the expert's, or the learned planner's) is the planner's next command
-  that the oracle labels the situation under (with probability `sli_prob`); the same driver
-  drives the oracle's rollouts, so a label says whether beeping helps the planner that runs;
+  that the oracle labels the situation under (with probability `sli_prob`);
 - the robot executes the driver's command, perturbed with probability `noise_prob` (so the data
   holds recoveries from mistakes), and beeps when the oracle said so, or, on steps the oracle
   does not label, when the `beep` rule (an `--interaction` value, e.g. "fd:1.0") says so.
@@ -60,7 +59,7 @@ def run_collect_episode(
     """(planner samples, SLI label rows, episode outcome) of one episode."""
     world = make_world(scenario, seed, config.params)
     expert, observer = ExpertPlanner(), SimObserver()
-    oracle = OracleLabeller(config.oracle, None if driver is None else _observing(driver))
+    oracle = OracleLabeller(config.oracle)
     beep_rule = parse_interaction(config.beep)
     rng = np.random.default_rng([seed, 7])
     bc: dict[str, list] = {k: [] for k in ("sensor_map", "ped_map", "goal", "action")}
@@ -115,17 +114,6 @@ def run_collect_episode(
             "step": np.array(sli_step, np.int32),
         }
     return bc_cols, sli_cols, world.outcome
-
-
-def _observing(driver: Driver) -> Callable[[World], tuple[float, float]]:
-    """`driver` as a rollout driver of the oracle: it observes the rollout's own world."""
-    observer = SimObserver()
-
-    def drive(world: World) -> tuple[float, float]:
-        obs = observer.observe(world)
-        return driver(world, (obs.sensor_map, obs.ped_map, obs.goal))
-
-    return drive
 
 
 def _stack(lists: dict[str, list]) -> Columns:

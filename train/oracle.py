@@ -49,7 +49,7 @@ class OracleConfig:
     beep_steps: int = 10  # control steps the counterfactual beep lasts (1 s)
     freeze_progress: float = 1.0  # m towards the goal over the horizon below which B is held up
     freeze_gain: float = 0.1  # m of extra progress the beep must buy to count as unfreezing
-    # The rollouts' planner when none is given: the privileged expert on a coarser command grid.
+    # The rollouts' planner: the privileged expert on a coarser command grid (cheaper per step).
     rollout_v_samples: int = 4
     rollout_w_samples: int = 7
 
