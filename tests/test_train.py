@@ -102,7 +102,7 @@ def test_binary_metrics():
 def test_collection_beeps_by_its_rule_and_the_rule_keeps_people_off_the_robot():
     def outcomes(beep: str) -> list[str]:
         config = CollectConfig(sli_prob=0.0, beep=beep)
-        return [run_collect_episode("random", 1_000_000 + s, config)[2] for s in range(6)]
+        return [run_collect_episode("circular", 1_000_000 + s, config)[2] for s in range(6)]
 
     silent, beeping = outcomes("none"), outcomes("fd:1.0")
     # pedestrians do not see the robot: silent, it is walked into; FD(1.0) keeps them away
