@@ -13,6 +13,8 @@ import numpy as np
 
 from sli.sim.geometry import Obstacles
 
+GRID_RESOLUTION = 0.1  # m per cell
+
 _SQRT2 = float(np.sqrt(2.0))
 # (row shift, column shift, step length in cells) of the 8 moves.
 _MOVES = [(dr, dc, _SQRT2 if dr and dc else 1.0) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
@@ -27,7 +29,7 @@ class CostToGo:
         goal: np.ndarray,
         inflate: float,
         points: np.ndarray,
-        resolution: float = 0.1,
+        resolution: float = GRID_RESOLUTION,
         margin: float = 2.0,
     ):
         """Grid over `points` [k, 2] (and the obstacles) plus `margin`, goal at `goal`."""

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sli.sim.costmap import CostToGo
+from sli.sim.costmap import GRID_RESOLUTION, CostToGo
 from sli.sim.world import World
 
-FACING_SLACK = 0.15  # m: the cost-to-go grid's (0.1 m) error over a diagonal cell
+FACING_SLACK = 1.5 * GRID_RESOLUTION  # m: what the cost-to-go grid may be off by over 0.5 m
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,13 @@ def test_good_baseline_on_random_episodes_among_pedestrians_that_yield():
     assert outcomes.count("success") >= 10
 
 
+def _wall_across_the_way():
+    """A wall square across the way to a goal straight behind it: left and right round are
+    equally short."""
+    wall = Obstacles(boxes=[[1.0, 0.0, 0.3, 1.6, 0.0]])
+    return custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=wall)
+
+
 def _yaw_rate_command(world, yaw_rate: float, config: ExpertConfig | None = None) -> float:
     """The expert's ω in `world` while the robot already turns at `yaw_rate`."""
     world.robot[4] = yaw_rate
@@ -68,11 +75,9 @@ def _yaw_rate_command(world, yaw_rate: float, config: ExpertConfig | None = None
 
 
 def test_keeps_turning_the_way_it_turns_when_both_ways_round_are_equal():
-    # A wall square across the way to a goal straight behind it: left and right round are
-    # equally short, so the robot should go on the way it already turns. (A heading score that
-    # counted facing straight through the wall as facing the path made it swap sides.)
-    wall = Obstacles(boxes=[[1.0, 0.0, 0.3, 1.6, 0.0]])
-    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=wall)
+    # Both ways round are equal, so the robot should go on the way it already turns. (A heading
+    # score that counted facing straight through the wall as facing the path made it swap sides.)
+    world = _wall_across_the_way()
     for config in (ExpertConfig(), ExpertConfig(w_turn_change=0.0)):
         assert _yaw_rate_command(world, 0.4, config) > 0
         assert _yaw_rate_command(world, -0.4, config) < 0
@@ -81,8 +86,7 @@ def test_keeps_turning_the_way_it_turns_when_both_ways_round_are_equal():
 def test_the_cost_of_changing_the_yaw_rate_settles_a_near_tie_for_the_current_turn():
     # Facing the same wall while barely turning left: without the cost the sides are so close
     # that the choice is arbitrary (the right turn wins); with it the robot goes on turning left.
-    wall = Obstacles(boxes=[[1.0, 0.0, 0.3, 1.6, 0.0]])
-    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=wall)
+    world = _wall_across_the_way()
     assert ExpertConfig().w_turn_change > 0
     assert _yaw_rate_command(world, 0.02) > 0
     assert _yaw_rate_command(world, 0.02, ExpertConfig(w_turn_change=0.0)) < 0
