@@ -58,11 +58,17 @@ def test_standing_pedestrian_in_the_way_is_a_beep():
     assert np.array_equal(before["robot"], after["robot"]) and before["t"] == after["t"]
 
 
-def test_pedestrian_walking_into_a_stopped_robot_is_a_beep():
-    world = scripted_world((1.2, 0.0), (-3.0, 0.0))
+def walker_towards_a_stopped_robot(x: float):
+    """A pedestrian at (x, 0) walking at 0.8 m/s straight through the robot at the origin."""
+    world = scripted_world((x, 0.0), (-3.0, 0.0))
     world.ped_vel[:] = [(-0.8, 0.0)]
     world.ped_speeds[:] = 0.8
-    # Over 1.2 s: without a beep they meet after ~0.9 s; a beep holds them at the beep radius.
+    return world
+
+
+def test_pedestrian_walking_into_a_stopped_robot_is_a_beep():
+    world = walker_towards_a_stopped_robot(0.95)
+    # Over 1.2 s: without a beep they meet after ~0.6 s; a beep holds them at the beep radius.
     labeller = OracleLabeller(OracleConfig(horizon_steps=12), driver=lambda w: (0.0, 0.0))
     decision = labeller.label(world, (0.0, 0.0))
     assert decision.label == BEEP and decision.reason == REASON_COLLISION
@@ -74,6 +80,15 @@ def test_far_pedestrian_is_no_beep_without_rollouts():
     decision = OracleLabeller(driver=cautious_straight).label(world, (0.5, 0.0))
     assert decision.label == NO_BEEP and decision.reason == REASON_FAR
     assert decision.with_beep is None
+
+
+def test_walker_just_outside_the_beep_radius_is_no_beep_yet():
+    # On collision course, but a beep sounding this step would push nobody: the label waits
+    # for the step at which the walker is in range (the test above).
+    world = walker_towards_a_stopped_robot(1.05)
+    labeller = OracleLabeller(OracleConfig(horizon_steps=12), driver=lambda w: (0.0, 0.0))
+    decision = labeller.label(world, (0.0, 0.0))
+    assert decision.label == NO_BEEP and decision.reason == REASON_FAR
 
 
 def test_pedestrian_behind_the_robot_is_no_beep():

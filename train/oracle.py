@@ -16,9 +16,11 @@ Label "beep" when the beep prevents a collision or a freeze:
   gains at least `freeze_gain` m more than B (the beep clears the way).
 
 Otherwise "no beep" (a beep that changes nothing, or that cannot save the situation, is noise to
-people). A state where no pedestrian is within `beep_radius` plus the distance robot and
-pedestrian can close during the beep is labelled "no beep" without rollouts: the ERVO push only
-acts within `beep_radius`, so both rollouts would be identical.
+people). A state where no pedestrian is within `beep_radius` is labelled "no beep" without
+rollouts. The robot decides each control step whether it beeps during that step, and the
+pedestrians re-plan at the step's start, pushed away only if they are within `beep_radius`
+then: a beep decided now moves nobody. Rollout A's longer beep stands for the beeps of the
+steps that follow, each of which gets its own label when somebody is in range.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from sli.sim.world import PED_COLLISION, SUCCESS, World
 
 NO_BEEP, BEEP = 0, 1
 # Why a label was given (stored with each sample, reported as class balance by reason).
-REASON_FAR = "far"  # nobody within reach of the beep: rollouts skipped
+REASON_FAR = "far"  # nobody within the beep radius: rollouts skipped
 REASON_NO_EFFECT = "no_effect"  # the beep changed nothing that matters
 REASON_COLLISION = "prevents_collision"
 REASON_FREEZE = "prevents_freeze"
@@ -80,12 +82,6 @@ class OracleLabeller:
         )
         self.driver: Driver = driver or expert.act
 
-    def reach(self, world: World) -> float:
-        """Centre distance within which a pedestrian can feel a beep started now."""
-        p = world.params
-        closing = (p.ped_max_speed + p.beep_push + p.v_max) * self.config.beep_steps
-        return p.beep_radius + closing * p.control_period
-
     def label(self, world: World, command: tuple[float, float]) -> OracleLabel:
         """The label of `world`'s current state under the planner's next `command`; `world` is
         not changed."""
@@ -94,7 +90,7 @@ class OracleLabeller:
             d = np.linalg.norm(world.ped_pos[act] - world.robot[:2], axis=1).min()
         else:
             d = math.inf
-        if d > self.reach(world):
+        if d >= world.params.beep_radius:  # as `ervo_push`: pushed only when strictly closer
             return OracleLabel(NO_BEEP, REASON_FAR, None, None)
         beep = self._rollout(world, command, self.config.beep_steps)
         quiet = self._rollout(world, command, 0)
