@@ -9,14 +9,21 @@ import numpy as np
 import pytest
 import torch
 
-from sli.models import build_networks
+from sli.models import BEEP_CLASS, build_networks
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.train.batches import mirror_action, mirror_goal, mirror_maps
 from sli.train.collect import CollectConfig, collect, run_collect_episode
 from sli.train.imitation import BCConfig, train_bc
 from sli.train.simobs import SimObserver, decode_sensor_map, encode_sensor_map
-from sli.train.sl import SLConfig, binary_metrics, split_by_episode, train_sli
+from sli.train.sl import (
+    SLConfig,
+    beep_probabilities,
+    binary_metrics,
+    calibrate,
+    split_by_episode,
+    train_sli,
+)
 
 SHORT = dataclasses.replace(SimParams(), max_steps=40)
 
@@ -97,6 +104,46 @@ def test_binary_metrics():
     assert m["accuracy"] == pytest.approx(0.6)
     assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
     assert m["f1"] == pytest.approx(2 / 3)
+
+
+def net_beeping_by_speed(probabilities: np.ndarray):
+    """An SLI net whose P(beep) is sigmoid(10 v - 5), and validation rows (blank pedestrian
+    maps) whose commands give it exactly `probabilities`."""
+    _, net = build_networks("compact", 0)
+    with torch.no_grad():
+        for param in net.parameters():
+            param.zero_()
+        net.fc.weight[0, -2] = 1.0  # the command's v
+        net.out.weight[BEEP_CLASS, 0] = 10.0
+        net.out.bias[BEEP_CLASS] = -5.0
+    v = (np.log(probabilities / (1 - probabilities)) + 5.0) / 10.0
+    n = len(v)
+    rows = {
+        "ped_map": np.zeros((n, 3, 48, 48), np.float16),
+        "command": np.stack([v, np.zeros(n)], 1).astype(np.float32),
+    }
+    return net, rows
+
+
+def test_calibration_keeps_the_recall_target_and_folds_the_threshold():
+    beeps = np.array([0.12, 0.33, 0.47, 0.62, 0.81, 0.9, 0.95, 0.97, 0.98, 0.99])
+    quiet = np.array([0.02, 0.2, 0.4, 0.6])
+    p = np.concatenate([beeps, quiet])
+    for target, expected in ((0.9, 0.30), (0.8, 0.45), (1.0, 0.10)):
+        net, rows = net_beeping_by_speed(p)
+        rows["label"] = np.array([1] * len(beeps) + [0] * len(quiet), np.int8)
+        assert beep_probabilities(net, rows) == pytest.approx(p, abs=1e-5)
+        assert calibrate(net, rows, target) == expected
+        # folded: the exported 0.5 now means `expected`
+        assert np.array_equal(beep_probabilities(net, rows) >= 0.5, p >= expected)
+
+
+def test_calibration_without_validation_beeps_leaves_the_net_alone():
+    net, rows = net_beeping_by_speed(np.array([0.3, 0.7]))
+    rows["label"] = np.zeros(2, np.int8)
+    before = net.out.bias.detach().clone()
+    assert calibrate(net, rows, 0.9) == 0.5
+    assert torch.equal(net.out.bias, before)
 
 
 def test_collection_beeps_by_its_rule_and_the_rule_keeps_people_off_the_robot():

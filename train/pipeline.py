@@ -221,8 +221,11 @@ def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> 
     start = time.monotonic()
     losses = train_sli(interaction, fit, config.sl, config.seed, log)
     elapsed = time.monotonic() - start
-    threshold = calibrate(interaction, validation)
-    log(f"sl: F1-best validation threshold {threshold} folded into the beep bias")
+    threshold = calibrate(interaction, validation, config.sl.recall_target)
+    log(
+        f"sl: validation threshold {threshold} (recall >= {config.sl.recall_target}) "
+        "folded into the beep bias"
+    )
     metrics = {
         "calibrated_threshold": threshold,
         "train": evaluate_sli(interaction, train, config.sl.threshold),

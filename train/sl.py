@@ -6,9 +6,12 @@ would trade too much precision for recall), mirror augmentation, Adam. The held-
 episode (every situation of an episode is on one side), so neighbouring steps of one episode
 cannot leak into the test set.
 
-The robot beeps when P(beep) >= 0.5. After training, the decision threshold that maximises F1
-on a validation split (episodes taken from the training side, never the test set) is folded
-into the beep logit's bias, so that 0.5 in the exported model means that threshold.
+The robot beeps when P(beep) >= 0.5. After training, a decision threshold is chosen on a
+validation split (episodes taken from the training side, never the test set) and folded into
+the beep logit's bias, so that 0.5 in the exported model means that threshold. The threshold is
+the highest that still catches `recall_target` of the validation beeps: a missed beep can be a
+collision, a spurious one is only noise, so the operating point is set by the misses it allows
+(F1 weighs both alike and, measured in closed loop, let pedestrians walk into the robot).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ class SLConfig:
     held_out: float = 0.1  # fraction of episodes kept for the test set
     validation: float = 0.1  # fraction of the training episodes that calibrate the threshold
     threshold: float = 0.5  # P(beep) at which the module beeps (as sli-eval)
+    recall_target: float = 0.9  # fraction of validation beeps the calibrated threshold catches
 
 
 def split_by_episode(columns: Columns, held_out: float, seed: int) -> tuple[Columns, Columns]:
@@ -128,12 +132,16 @@ def train_sli(
     return losses
 
 
-def calibrate(net: InteractionNet, validation: Columns) -> float:
-    """Fold the F1-best threshold on `validation` into the beep bias; returns that threshold."""
+def calibrate(net: InteractionNet, validation: Columns, recall_target: float) -> float:
+    """Fold the highest threshold whose recall on `validation` reaches `recall_target` into the
+    beep bias; returns that threshold (0.5, nothing folded, when `validation` holds no beep)."""
     p = beep_probabilities(net, validation)
+    beeps = validation["label"] == BEEP_CLASS
+    if not beeps.any():
+        return 0.5
     grid = np.round(np.arange(0.05, 0.96, 0.05), 2)
-    scores = [binary_metrics(validation["label"], (p >= t).astype(np.int8))["f1"] for t in grid]
-    best = float(grid[int(np.argmax(scores))]) if max(scores) > 0 else 0.5
+    recall = np.array([(p[beeps] >= t).mean() for t in grid])
+    best = float(grid[recall >= recall_target].max(initial=grid[0]))
     with torch.no_grad():
         net.out.bias[BEEP_CLASS] -= math.log(best / (1.0 - best))
     return best
