@@ -10,7 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from sli.runtime.policy import Policy
+from sli.train.pipeline import PipelineConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 STAGES = ["collect", "bc", "dagger1", "labels", "sl", "export", "ppo", "export_ppo"]
@@ -83,3 +86,12 @@ def test_shipping_a_run_without_its_summary_is_one_line_and_writes_nothing(tmp_p
     assert done.stderr.startswith("ship_model: error:") and "summary.json" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert list(into.iterdir()) == []
+
+
+def test_dagger_rounds_may_not_reach_the_ppo_seeds():
+    # Round r collects from seed 1,000,000 + 100,000 r; PPO starts at 1,500,000.
+    assert PipelineConfig(dagger_rounds=4).dagger_rounds == 4
+    with pytest.raises(ValueError, match=r"5 DAgger rounds of 150 episodes reach seed 1500150"):
+        PipelineConfig(dagger_rounds=5)
+    with pytest.raises(ValueError, match="into the PPO"):
+        PipelineConfig(dagger_episodes=200_000)

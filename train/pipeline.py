@@ -41,6 +41,10 @@ from sli.train.sl import SLConfig, calibrate, evaluate_sli, split_by_episode, tr
 
 SCENARIOS = ("random", "circular")
 MAX_LABEL_BATCHES = 4
+# Collection round r (0 = expert data, then DAgger) uses episode seeds from
+# TRAIN_SEED_BASE + r * ROUND_SEED_STRIDE; the oracle's situations start at LABEL_SEED_BASE.
+ROUND_SEED_STRIDE = 100_000
+LABEL_SEED_BASE = TRAIN_SEED_BASE + 900_000
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,17 @@ class PipelineConfig:
     dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=4))
     sl: SLConfig = field(default_factory=SLConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        # Every stage must see episodes of its own: a round whose seeds ran into the PPO or
+        # label ranges would silently train on the same worlds twice.
+        per_round = max(self.collect_episodes, self.dagger_episodes)
+        end = TRAIN_SEED_BASE + ROUND_SEED_STRIDE * self.dagger_rounds + per_round
+        if per_round > ROUND_SEED_STRIDE or end > min(self.ppo.env.seed_base, LABEL_SEED_BASE):
+            raise ValueError(
+                f"{self.dagger_rounds} DAgger rounds of {per_round} episodes reach seed {end}, "
+                f"into the PPO ({self.ppo.env.seed_base}+) or label ({LABEL_SEED_BASE}+) seeds"
+            )
 
     @classmethod
     def smoke(cls) -> PipelineConfig:
@@ -132,7 +147,7 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
 
 def _collect(out: Path, r: int, config: PipelineConfig, cfg: CollectConfig, driver) -> dict:
     episodes = config.collect_episodes if r == 0 else config.dagger_episodes
-    base = TRAIN_SEED_BASE + 100_000 * r
+    base = TRAIN_SEED_BASE + ROUND_SEED_STRIDE * r
     jobs = episode_jobs(SCENARIOS, episodes, base)
     bar = Progress(f"collect round {r}", len(jobs))
     bc, _, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
@@ -185,7 +200,7 @@ def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
     # Episodes that end early (a collision) hold fewer situations: batches of label_episodes
     # per scenario run until there are sl_samples.
     for batch in range(MAX_LABEL_BATCHES):
-        base = TRAIN_SEED_BASE + 900_000 + batch * config.label_episodes
+        base = LABEL_SEED_BASE + batch * config.label_episodes
         jobs = episode_jobs(SCENARIOS, config.label_episodes, base)
         bar = Progress(f"oracle labels, batch {batch + 1}", len(jobs))
         _, labels, done = collect(jobs, cfg, driver, config.workers, progress=bar.update)
