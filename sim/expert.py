@@ -38,14 +38,16 @@ class ExpertConfig:
     v_samples: int = 7  # linear speeds from v_min to v_max
     w_samples: int = 13  # yaw rates from -w_max to w_max
     ped_margin: float = 0.05  # m, predicted clearance below this counts as a collision
-    obs_margin: float = 0.03  # m
+    # The planner sees obstacles on a 0.125 m grid: an expert that shaves them closer than a
+    # cell teaches a margin that its clone cannot see (p10 of the closest pass was 0.03 m).
+    obs_margin: float = 0.15  # m
     ped_comfort: float = 0.5  # m, clearance below this costs
-    obs_comfort: float = 0.25  # m
+    obs_comfort: float = 0.6  # m
     w_progress: float = 1.0
     w_arrival: float = 1.0  # bonus for reaching the goal, shrinking with the time it takes
     w_heading: float = 0.15
     w_ped: float = 1.0
-    w_obs: float = 0.6
+    w_obs: float = 1.5
     w_collision: float = 4.0
     w_turn_change: float = 0.4  # cost of a yaw-rate change of 2·w_max from the current one
     ped_hard_time: float = 0.6  # s, a predicted pedestrian hit this soon is all but forbidden

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from sli.runtime.spec import SPEC_V1
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
@@ -24,6 +25,27 @@ def test_goes_around_a_box_straight_in_its_way():
     box = Obstacles(boxes=[[2.0, 0.0, 0.3, 0.8, 0.0]])
     world = custom_world((0.0, 0.0, 0.0), (4.5, 0.0), obstacles=box)
     assert _drive(world, ExpertPlanner()) == "success"
+
+
+def _closest_obstacle_pass(world, expert) -> float:
+    closest = np.inf
+    while not world.done:
+        world.step(*expert.act(world))
+        gap = world.obstacles.clearance(world.robot[None, :2])[0] - world.params.robot_radius
+        closest = min(closest, float(gap))
+    assert world.outcome == "success"
+    return closest
+
+
+def test_passes_obstacles_no_closer_than_a_cell_of_the_planners_map():
+    # A clone sees obstacles on the observation grid; a margin finer than a cell (the expert
+    # once passed boxes at 3 cm) is one it cannot learn.
+    for boxes in (
+        [[2.0, 0.0, 0.3, 0.8, 0.0]],
+        [[1.5, 0.6, 0.5, 0.5, 0.0], [2.5, -0.6, 0.5, 0.5, 0.0]],
+    ):
+        world = custom_world((0.0, 0.0, 0.0), (4.5, 0.0), obstacles=Obstacles(boxes=boxes))
+        assert _closest_obstacle_pass(world, ExpertPlanner()) >= SPEC_V1.resolution
 
 
 def test_avoids_a_pedestrian_that_does_not_avoid_it():
