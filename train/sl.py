@@ -39,7 +39,7 @@ class SLConfig:
     held_out: float = 0.1  # fraction of episodes kept for the test set
     validation: float = 0.1  # fraction of the training episodes that calibrate the threshold
     threshold: float = 0.5  # P(beep) at which the module beeps (as sli-eval)
-    recall_target: float = 0.9  # fraction of validation beeps the calibrated threshold catches
+    recall_target: float = 0.95  # fraction of validation beeps the calibrated threshold catches
 
 
 def split_by_episode(columns: Columns, held_out: float, seed: int) -> tuple[Columns, Columns]:
