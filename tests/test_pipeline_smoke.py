@@ -89,9 +89,9 @@ def test_shipping_a_run_without_its_summary_is_one_line_and_writes_nothing(tmp_p
 
 
 def test_dagger_rounds_may_not_reach_the_ppo_seeds():
-    # Round r collects from seed 1,000,000 + 100,000 r; PPO starts at 1,500,000.
-    assert PipelineConfig(dagger_rounds=4).dagger_rounds == 4
-    with pytest.raises(ValueError, match=r"5 DAgger rounds of 150 episodes reach seed 1500150"):
-        PipelineConfig(dagger_rounds=5)
+    # Round r collects from seed 1,000,000 + 100,000 r; PPO starts at 1,700,000.
+    assert PipelineConfig(dagger_rounds=6).dagger_rounds == 6
+    with pytest.raises(ValueError, match=r"7 DAgger rounds of 150 episodes reach seed 1700150"):
+        PipelineConfig(dagger_rounds=7)
     with pytest.raises(ValueError, match="into the PPO"):
         PipelineConfig(dagger_episodes=200_000)

@@ -39,7 +39,7 @@ class EnvConfig:
     scenarios: tuple[str, ...] = ("random", "circular")
     params: SimParams = field(default_factory=SimParams)
     reward: RewardConfig = field(default_factory=RewardConfig)
-    seed_base: int = 1_500_000  # training seeds, away from evaluation seeds and collection seeds
+    seed_base: int = 1_700_000  # training seeds, away from evaluation seeds and collection seeds
 
 
 class Env:

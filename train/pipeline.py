@@ -53,7 +53,7 @@ class PipelineConfig:
     seed: int = 0
     workers: int = 2
     collect_episodes: int = 150  # per scenario, expert-driven
-    dagger_rounds: int = 4
+    dagger_rounds: int = 6
     dagger_episodes: int = 50  # per scenario and round
     dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
     # How the robot beeps while imitation data is collected. With FD(1.0) the planner learns to
