@@ -75,6 +75,15 @@ def test_pedestrian_walking_into_a_stopped_robot_is_a_beep():
     assert decision.without_beep.collided and not decision.with_beep.collided
 
 
+def test_walker_held_back_only_while_the_beep_lasts_is_a_beep():
+    # Over the default 2.5 s horizon a beep of 1 s only postpones the meeting (the walker
+    # resumes when it stops, and both rollouts collide); the oracle's beep lasts the horizon.
+    world = walker_towards_a_stopped_robot(0.95)
+    decision = OracleLabeller(driver=lambda w: (0.0, 0.0)).label(world, (0.0, 0.0))
+    assert decision.label == BEEP and decision.reason == REASON_COLLISION
+    assert not decision.with_beep.collided
+
+
 def test_far_pedestrian_is_no_beep_without_rollouts():
     world = scripted_world((0.0, 5.0), (0.0, 5.0))
     decision = OracleLabeller(driver=cautious_straight).label(world, (0.5, 0.0))

@@ -3,10 +3,17 @@
 The paper labels situations by hand; this labeller decides by counterfactual rollouts in the
 simulator instead. From one world state and the planner's next command (v, ω):
 
-- rollout A beeps for `beep_steps` control steps, rollout B does not beep at all;
+- rollout A beeps for the whole horizon, rollout B does not beep at all;
 - both first execute (v, ω), then let the rollout planner drive for the rest of the
-  `horizon_steps`, without further beeps. Both copies start from the same snapshot (same random
-  generators), so the beep is the only difference between them.
+  `horizon_steps`. Both copies start from the same snapshot (same random generators), so the
+  beep is the only difference between them.
+
+A keeps beeping because a pedestrian who does not see the robot resumes their course the moment
+the beep stops: a shorter beep (1 s, an earlier version) only postponed the collision within
+the horizon, and the state was labelled "no beep" because both rollouts collided. Driving with
+those labels in the loop (the oracle deciding every step of episodes driven by the learned
+planner) let pedestrians walk into the robot in 15 % of random episodes; with the beep lasting
+the horizon, in none of 40, at a beep rate of 0.066.
 
 Label "beep" when the beep prevents a collision or a freeze:
 
@@ -19,8 +26,8 @@ Otherwise "no beep" (a beep that changes nothing, or that cannot save the situat
 people). A state where no pedestrian is within `beep_radius` is labelled "no beep" without
 rollouts. The robot decides each control step whether it beeps during that step, and the
 pedestrians re-plan at the step's start, pushed away only if they are within `beep_radius`
-then: a beep decided now moves nobody. Rollout A's longer beep stands for the beeps of the
-steps that follow, each of which gets its own label when somebody is in range.
+then: a beep decided now moves nobody. Rollout A's beep stands for the beeps of the steps that
+follow, each of which gets its own label when somebody is in range.
 """
 
 from __future__ import annotations
@@ -48,7 +55,6 @@ Driver = Callable[[World], tuple[float, float]]
 @dataclass(frozen=True)
 class OracleConfig:
     horizon_steps: int = 25  # control steps looked ahead (2.5 s at 10 Hz)
-    beep_steps: int = 10  # control steps the counterfactual beep lasts (1 s)
     freeze_progress: float = 1.0  # m towards the goal over the horizon below which B is held up
     freeze_gain: float = 0.1  # m of extra progress the beep must buy to count as unfreezing
     # The rollouts' planner: the privileged expert on a coarser command grid (cheaper per step).
@@ -92,8 +98,8 @@ class OracleLabeller:
             d = math.inf
         if d >= world.params.beep_radius:  # as `ervo_push`: pushed only when strictly closer
             return OracleLabel(NO_BEEP, REASON_FAR, None, None)
-        beep = self._rollout(world, command, self.config.beep_steps)
-        quiet = self._rollout(world, command, 0)
+        beep = self._rollout(world, command, beep=True)
+        quiet = self._rollout(world, command, beep=False)
         c = self.config
         if quiet.collided and not beep.collided:
             return OracleLabel(BEEP, REASON_COLLISION, beep, quiet)
@@ -103,7 +109,7 @@ class OracleLabeller:
             return OracleLabel(BEEP, REASON_FREEZE, beep, quiet)
         return OracleLabel(NO_BEEP, REASON_NO_EFFECT, beep, quiet)
 
-    def _rollout(self, world: World, command: tuple[float, float], beep_steps: int) -> Rollout:
+    def _rollout(self, world: World, command: tuple[float, float], beep: bool) -> Rollout:
         sim = world.copy()
         start = _goal_distance(sim)
         collided = sim.outcome == PED_COLLISION
@@ -111,7 +117,7 @@ class OracleLabeller:
             if sim.done:
                 break
             v, omega = command if k == 0 else self.driver(sim)
-            sim.step(v, omega, k < beep_steps)
+            sim.step(v, omega, beep)
         if sim.outcome == PED_COLLISION and world.outcome is None:
             collided = True
         end = 0.0 if sim.outcome == SUCCESS else _goal_distance(sim)
