@@ -12,6 +12,10 @@ the beep logit's bias, so that 0.5 in the exported model means that threshold. T
 the highest that still catches `recall_target` of the validation beeps: a missed beep can be a
 collision, a spurious one is only noise, so the operating point is set by the misses it allows
 (F1 weighs both alike and, measured in closed loop, let pedestrians walk into the robot).
+The oracle's beep labels come in runs over consecutive steps (a beep helps from the step it
+would first help until the danger has passed), and the module decides again every step, so
+one missed step is rarely a collision: catching 85 % of them kept collisions rare in closed
+loop (MODEL_CARD.md), at a third fewer beeps than catching 95 %.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ class SLConfig:
     held_out: float = 0.1  # fraction of episodes kept for the test set
     validation: float = 0.1  # fraction of the training episodes that calibrate the threshold
     threshold: float = 0.5  # P(beep) at which the module beeps (as sli-eval)
-    recall_target: float = 0.95  # fraction of validation beeps the calibrated threshold catches
+    recall_target: float = 0.85  # fraction of validation beeps the calibrated threshold catches
 
 
 def split_by_episode(columns: Columns, held_out: float, seed: int) -> tuple[Columns, Columns]:
