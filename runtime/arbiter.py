@@ -6,6 +6,12 @@ below `threshold − hysteresis`, so a probability hovering at the threshold doe
 Rules: the state is the rule's decision. In either mode a beep starts when the state is on and
 the previous beep started at least `min_interval_s` ago: a sustained "beep" request repeats at
 that interval, and no two beeps are ever closer.
+
+The default interval is shorter than one beep on the simulated robot (0.5 s), so a sustained
+request beeps without gaps at any loop rate, as the policy was trained (it decides every control
+step whether the robot beeps during that step). With 1 s, half of every second was silent, a
+pedestrian who does not see the robot walked on meanwhile, and the bundled model was walked
+into in 8 of 40 simulated episodes.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import numpy as np
 from sli.runtime.interaction import Interaction
 
 SLI = Interaction("sli")
+DEFAULT_INTERVAL_S = 0.4
 
 
 class BeepArbiter:
@@ -24,7 +31,7 @@ class BeepArbiter:
         self,
         threshold: float = 0.5,
         hysteresis: float = 0.1,
-        min_interval_s: float = 1.0,
+        min_interval_s: float = DEFAULT_INTERVAL_S,
         interaction: Interaction = SLI,
     ) -> None:
         if not 0.0 <= hysteresis <= threshold:

@@ -24,7 +24,7 @@ from typing import Any
 from sli.drivers.base import Robot, RobotError
 from sli.drivers.recording import Recorder
 from sli.drivers.recording_format import RecordingError
-from sli.runtime.arbiter import BeepArbiter
+from sli.runtime.arbiter import DEFAULT_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
@@ -106,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     nav.add_argument("--beep-threshold", type=float, default=0.5)
     nav.add_argument("--beep-hysteresis", type=float, default=0.1)
-    nav.add_argument("--beep-interval", type=float, default=1.0, metavar="S")
+    nav.add_argument("--beep-interval", type=float, default=DEFAULT_INTERVAL_S, metavar="S")
     nav.add_argument(
         "--pedestrians",
         choices=("sim", "zenoh", "none"),

@@ -78,3 +78,21 @@ def test_none_never_beeps():
 def test_invalid_settings(kwargs):
     with pytest.raises(ValueError):
         BeepArbiter(**kwargs)
+
+
+def test_a_sustained_request_with_the_runtime_defaults_beeps_without_gaps():
+    # The policy was trained to beep during every control step it asks to; the simulated robot's
+    # beeps (SimRobot's default length) started at the runtime's default interval must leave no
+    # silent moment while the request lasts.
+    from sli.drivers.sim_robot import SimRobot
+    from sli.runtime.cli import build_parser
+
+    interval = build_parser().parse_args(["--robot", "sim"]).beep_interval
+    arb = BeepArbiter(min_interval_s=interval)
+    length_ns = round(SimRobot().beep_duration * S)
+    starts = [i * TICK for i in range(5 * 60) if arb.update(i * TICK, 0.9)]
+    covered_until = 0
+    for start in starts:
+        assert start <= covered_until, f"silent from {covered_until / S:.2f} s to {start / S:.2f} s"
+        covered_until = start + length_ns
+    assert covered_until >= 5 * S - TICK
