@@ -167,11 +167,16 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
         raise UsageError("--replay FILE needs --robot replay")
     try:
         interaction = parse_interaction(args.interaction)
+    except ValueError as exc:
+        raise UsageError(f"--interaction: {exc}") from None
+    if not args.beep_interval >= 0:  # also refuses nan
+        raise UsageError(f"--beep-interval must be >= 0 s, got {args.beep_interval:g}")
+    try:
         arbiter = BeepArbiter(
             args.beep_threshold, args.beep_hysteresis, args.beep_interval, interaction
         )
     except ValueError as exc:
-        raise UsageError(f"--interaction: {exc}") from None
+        raise UsageError(f"--beep-threshold/--beep-hysteresis: {exc}") from None
     pedestrians = (
         args.pedestrians or {"sim": "sim", "kobuki": "zenoh", "replay": "none"}[args.robot]
     )
