@@ -36,8 +36,8 @@ class BeepArbiter:
     ) -> None:
         if not 0.0 <= hysteresis <= threshold:
             raise ValueError("hysteresis must be between 0 and the threshold")
-        if min_interval_s < 0.0:
-            raise ValueError("min_interval_s must not be negative")
+        if not min_interval_s >= 0.0:  # also refuses nan
+            raise ValueError("min_interval_s must be a number >= 0")
         self.threshold = threshold
         self.hysteresis = hysteresis
         self.min_interval_ns = round(min_interval_s * 1e9)

@@ -96,3 +96,8 @@ def test_a_sustained_request_with_the_runtime_defaults_beeps_without_gaps():
         assert start <= covered_until, f"silent from {covered_until / S:.2f} s to {start / S:.2f} s"
         covered_until = start + length_ns
     assert covered_until >= 5 * S - TICK
+
+
+def test_nan_interval_is_refused_by_name():
+    with pytest.raises(ValueError, match="min_interval_s"):
+        BeepArbiter(min_interval_s=math.nan)
