@@ -13,7 +13,9 @@ from pathlib import Path
 import pytest
 
 from sli.runtime.policy import Policy
-from sli.train.pipeline import PipelineConfig
+from sli.train.envs import EnvConfig
+from sli.train.pipeline import LABEL_SEED_BASE, PipelineConfig
+from sli.train.ppo import PPOConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 STAGES = ["collect", "bc", "dagger1", "labels", "sl", "export", "ppo", "export_ppo"]
@@ -95,3 +97,9 @@ def test_dagger_rounds_may_not_reach_the_ppo_seeds():
         PipelineConfig(dagger_rounds=7)
     with pytest.raises(ValueError, match="into the PPO"):
         PipelineConfig(dagger_episodes=200_000)
+
+
+def test_ppo_seeds_may_not_reach_the_label_seeds():
+    late = PPOConfig(env=EnvConfig(seed_end=LABEL_SEED_BASE + 1))
+    with pytest.raises(ValueError, match=r"PPO seeds may reach 1900000, into the label seeds"):
+        PipelineConfig(ppo=late)

@@ -8,6 +8,7 @@ import csv
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
@@ -42,6 +43,15 @@ def success_rate(planner, episodes: int = 6) -> float:
                 wins += info["outcome"] == "success"
                 break
     return wins / episodes
+
+
+def test_an_environment_refuses_seeds_past_its_range():
+    config = dataclasses.replace(EASY_ENV, seed_base=7_000, seed_end=7_004)
+    assert Env(config, 1, 2, start=1).world is not None  # seed 7,003, the last in range
+    with pytest.raises(RuntimeError, match=r"used up its episode seeds 7000\.\.7003"):
+        Env(config, 1, 2, start=2)  # seed 7,005
+    with pytest.raises(ValueError, match="must be above seed_base"):
+        EnvConfig(seed_base=7_000, seed_end=7_000)
 
 
 def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):

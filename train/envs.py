@@ -40,6 +40,12 @@ class EnvConfig:
     params: SimParams = field(default_factory=SimParams)
     reward: RewardConfig = field(default_factory=RewardConfig)
     seed_base: int = 1_700_000  # training seeds, away from evaluation seeds and collection seeds
+    # First seed PPO may not reach: the pipeline's oracle label episodes start there.
+    seed_end: int = 1_900_000
+
+    def __post_init__(self) -> None:
+        if self.seed_end <= self.seed_base:
+            raise ValueError(f"seed_end {self.seed_end} must be above seed_base {self.seed_base}")
 
 
 class Env:
@@ -55,6 +61,8 @@ class Env:
         c = self.config
         scenario = c.scenarios[(self.index + self.episode) % len(c.scenarios)]
         seed = c.seed_base + self.index + self.stride * self.episode
+        if seed >= c.seed_end:  # past the range, the episodes would repeat another stage's worlds
+            raise RuntimeError(f"PPO used up its episode seeds {c.seed_base}..{c.seed_end - 1}")
         self.world = make_world(scenario, seed, c.params)
         self.goal_distance = self._goal_distance()
         self.episode_return = 0.0

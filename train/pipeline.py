@@ -78,6 +78,11 @@ class PipelineConfig:
                 f"{self.dagger_rounds} DAgger rounds of {per_round} episodes reach seed {end}, "
                 f"into the PPO ({self.ppo.env.seed_base}+) or label ({LABEL_SEED_BASE}+) seeds"
             )
+        if self.ppo.env.seed_end > LABEL_SEED_BASE:
+            raise ValueError(
+                f"PPO seeds may reach {self.ppo.env.seed_end - 1}, into the label seeds "
+                f"({LABEL_SEED_BASE}+)"
+            )
 
     @classmethod
     def smoke(cls) -> PipelineConfig:
