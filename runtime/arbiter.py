@@ -1,8 +1,10 @@
 """When the robot beeps: the model's beep probability (SLI) or a paper baseline rule (FD, FDV),
 turned into rate-limited beep starts.
 
-SLI: the beep state switches on when the probability reaches `threshold` and off when it falls
-below `threshold − hysteresis`, so a probability hovering at the threshold does not chatter.
+SLI: the model's request switches on when the probability reaches `threshold` and off when it
+falls below `threshold − hysteresis`, so a probability hovering at the threshold does not
+chatter; the beep state is that request while a pedestrian is within SLI's reach
+(`sli.runtime.interaction`).
 Rules: the state is the rule's decision. In either mode a beep starts when the state is on and
 the previous beep started at least `min_interval_s` ago: a sustained "beep" request repeats at
 that interval, and no two beeps are ever closer.
@@ -20,9 +22,9 @@ import math
 
 import numpy as np
 
-from sli.runtime.interaction import Interaction
+from sli.runtime.interaction import Interaction, parse_interaction
 
-SLI = Interaction("sli")
+SLI = parse_interaction("sli")
 DEFAULT_INTERVAL_S = 0.4
 
 
@@ -43,6 +45,7 @@ class BeepArbiter:
         self.min_interval_ns = round(min_interval_s * 1e9)
         self.interaction = interaction
         self.active = False  # the beep state (what the robot wants), not the sound itself
+        self._wants = False  # SLI: the probability's hysteresis state, before the reach rule
         self.beeps = 0
         self._last_beep_ns: int | None = None
 
@@ -54,16 +57,18 @@ class BeepArbiter:
         vel: np.ndarray | None = None,
     ) -> bool:
         """True when a beep should start now. SLI reads `beep_prob` (a non-finite probability
-        counts as 0); the rules read the pedestrians' positions relative to the robot
-        (`rel_pos`, [n, 2]) and their velocities (`vel`, [n, 2]), in any one frame."""
+        counts as 0) and the pedestrians' positions relative to the robot (`rel_pos`, [n, 2];
+        none given: nobody within reach); the rules read those positions and the pedestrians'
+        velocities (`vel`, [n, 2]), in any one frame."""
+        rel = np.zeros((0, 2)) if rel_pos is None else np.asarray(rel_pos).reshape(-1, 2)
         if self.interaction.kind == "sli":
             p = beep_prob if math.isfinite(beep_prob) else 0.0
             if p >= self.threshold:
-                self.active = True
+                self._wants = True
             elif p < self.threshold - self.hysteresis:
-                self.active = False
+                self._wants = False
+            self.active = self._wants and self.interaction.sli_may_beep(rel)
         else:
-            rel = np.zeros((0, 2)) if rel_pos is None else np.asarray(rel_pos).reshape(-1, 2)
             vel = np.zeros_like(rel) if vel is None else np.asarray(vel).reshape(-1, 2)
             self.active = self.interaction.rule_beep(rel, vel)
         if not self.active:

@@ -102,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     nav.add_argument(
         "--interaction",
         default="sli",
-        help="when to beep: sli (the model), fd:D, fdv:D,V or none (default: sli)",
+        help="when to beep: sli (the model, while somebody is within 1 m), sli:D (within D m), "
+        "fd:D, fdv:D,V or none (default: sli)",
     )
     nav.add_argument("--beep-threshold", type=float, default=0.5)
     nav.add_argument("--beep-hysteresis", type=float, default=0.1)

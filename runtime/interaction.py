@@ -3,6 +3,13 @@
 The rules see pedestrians relative to the robot: `rel_pos` = pedestrian − robot position and
 `vel` = pedestrian velocity, both in one common frame (rotation does not change the rules).
 The learned SLI policy is the `beep` output of the ONNX model; these rules are its baselines.
+
+SLI beeps only while some pedestrian is within its reach (`sli:D`, default `SLI_REACH`): the
+oracle labels every situation with nobody that close "no beep" by rule (a beep moves nobody
+there), but the network sees positions on a 0.125 m grid and cannot draw that line itself; more
+than 40 % of the bundled model's beeps came with the nearest pedestrian just outside it, where
+they changed no outcome (MODEL_CARD.md). The tracks that the pedestrian map is drawn from give
+the distance exactly, so the rule is applied to them.
 """
 
 from __future__ import annotations
@@ -10,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+SLI_REACH = 1.0  # m, centre to centre: the beep radius the SLI's labels assume (SimParams)
 
 
 def fd_beep(rel_pos: np.ndarray, distance: float) -> bool:
@@ -33,7 +42,8 @@ def fdv_beep(rel_pos: np.ndarray, vel: np.ndarray, distance: float, speed: float
 
 @dataclass(frozen=True)
 class Interaction:
-    """A parsed `--interaction` value: kind is "none", "sli", "fd" or "fdv"."""
+    """A parsed `--interaction` value: kind is "none", "sli", "fd" or "fdv". `distance` is
+    FD's and FDV's d, and SLI's reach."""
 
     kind: str
     distance: float = 0.0
@@ -49,31 +59,38 @@ class Interaction:
             return False
         raise ValueError("the sli interaction is decided by the model, not by a rule")
 
+    def sli_may_beep(self, rel_pos: np.ndarray) -> bool:
+        """Whether a pedestrian is within SLI's reach, so that the model's beep can count."""
+        return fd_beep(rel_pos, self.distance)
+
     def label(self) -> str:
         """The paper's name for this method (Table II)."""
         if self.kind == "fd":
             return f"FD({self.distance:g})"
         if self.kind == "fdv":
             return f"FDV({self.distance:g}, {self.speed:g})"
+        if self.kind == "sli" and self.distance != SLI_REACH:
+            return f"SLI(reach {self.distance:g})"
         return {"none": "Base", "sli": "SLI"}[self.kind]
 
 
 def parse_interaction(text: str) -> Interaction:
-    """Parse `none`, `sli`, `fd:D` or `fdv:D,V`; raise ValueError with a one-line reason."""
+    """Parse `none`, `sli`, `sli:D`, `fd:D` or `fdv:D,V`; raise ValueError with a one-line
+    reason."""
     name, _, args = text.strip().partition(":")
     name = name.lower()
-    if name in ("none", "sli"):
+    if name == "none" or (name == "sli" and not args):
         if args:
             raise ValueError(f"interaction {name!r} takes no parameters: {text!r}")
-        return Interaction(name)
+        return Interaction(name, distance=SLI_REACH if name == "sli" else 0.0)
     try:
         values = [float(a) for a in args.split(",")] if args else []
     except ValueError:
         raise ValueError(f"interaction parameters must be numbers: {text!r}") from None
     if not all(np.isfinite(values)) or any(x < 0 for x in values):
         raise ValueError(f"interaction parameters must be finite and non-negative: {text!r}")
-    if name == "fd" and len(values) == 1:
-        return Interaction("fd", distance=values[0])
+    if name in ("fd", "sli") and len(values) == 1:
+        return Interaction(name, distance=values[0])
     if name == "fdv" and len(values) == 2:
         return Interaction("fdv", distance=values[0], speed=values[1])
-    raise ValueError(f"unknown interaction {text!r}: expected none, sli, fd:D or fdv:D,V")
+    raise ValueError(f"unknown interaction {text!r}: expected none, sli, sli:D, fd:D or fdv:D,V")

@@ -50,6 +50,8 @@ def test_decide_beep_rules():
     assert not decide_beep(parse_interaction("fdv:1.0,0.3"), world, None)
     sli = parse_interaction("sli")
     assert decide_beep(sli, world, 0.7) and not decide_beep(sli, world, 0.2)
+    # Beyond SLI's reach its probability does not count.
+    assert not decide_beep(parse_interaction("sli:0.5"), world, 0.7)
     with pytest.raises(ValueError, match="beep probability"):
         decide_beep(sli, world, None)
 

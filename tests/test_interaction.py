@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sli.runtime.interaction import fd_beep, fdv_beep, parse_interaction
+from sli.runtime.interaction import SLI_REACH, fd_beep, fdv_beep, parse_interaction
 
 
 def test_fd_beeps_only_inside_distance():
@@ -25,13 +25,32 @@ def test_fdv_needs_near_fast_and_towards():
 
 @pytest.mark.parametrize(
     "text,label",
-    [("none", "Base"), ("sli", "SLI"), ("fd:1.0", "FD(1)"), ("fdv:1.0,0.3", "FDV(1, 0.3)")],
+    [
+        ("none", "Base"),
+        ("sli", "SLI"),
+        ("sli:1.0", "SLI"),
+        ("sli:1.5", "SLI(reach 1.5)"),
+        ("fd:1.0", "FD(1)"),
+        ("fdv:1.0,0.3", "FDV(1, 0.3)"),
+    ],
 )
 def test_parse_valid(text, label):
     assert parse_interaction(text).label() == label
 
 
-@pytest.mark.parametrize("text", ["fd", "fd:x", "fdv:1.0", "fd:-1", "fd:nan", "sli:1", "beep"])
+def test_sli_reach_defaults_to_the_beep_radius_of_its_labels():
+    from sli.sim.params import SimParams
+
+    sli = parse_interaction("sli")
+    assert sli.distance == SLI_REACH == SimParams().beep_radius
+    assert sli.sli_may_beep(np.array([[3.0, 0.0], [0.6, -0.7]]))  # 0.92 m away
+    assert not sli.sli_may_beep(np.array([[0.8, 0.7]]))  # 1.06 m away
+    assert not sli.sli_may_beep(np.zeros((0, 2)))
+
+
+@pytest.mark.parametrize(
+    "text", ["fd", "fd:x", "fdv:1.0", "fd:-1", "fd:nan", "sli:-1", "sli:1,2", "none:1", "beep"]
+)
 def test_parse_invalid(text):
     with pytest.raises(ValueError):
         parse_interaction(text)

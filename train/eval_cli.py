@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sli-eval", description=__doc__.split("\n")[0])
     p.add_argument("--planner", choices=PLANNERS, help="expert or model (see above)")
     p.add_argument("--model", help=f"ONNX model for --planner model (default {DEFAULT_MODEL})")
-    p.add_argument("--interaction", default="none", help="none, sli, fd:D or fdv:D,V")
+    p.add_argument("--interaction", default="none", help="none, sli, sli:D, fd:D or fdv:D,V")
     p.add_argument("--table", action="store_true", help="Table II: every method on both scenarios")
     p.add_argument("--scenario", choices=SCENARIOS, default="random")
     p.add_argument("--trajectories", help="ETH/UCY trajectory file for --scenario replay")
