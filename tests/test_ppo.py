@@ -13,6 +13,7 @@ import torch
 
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
 from sli.sim.params import SimParams
+from sli.sim.scenarios import custom_world
 from sli.train.envs import Env, EnvConfig, VecEnv
 from sli.train.ppo import PPOConfig, train_ppo
 
@@ -52,6 +53,15 @@ def test_an_environment_refuses_seeds_past_its_range():
         Env(config, 1, 2, start=2)  # seed 7,005
     with pytest.raises(ValueError, match="must be above seed_base"):
         EnvConfig(seed_base=7_000, seed_end=7_000)
+
+
+def test_an_environment_counts_the_sli_beep_only_within_its_reach():
+    env = Env(EASY_ENV, 0, 1)
+    far, near = [(1.2, 0.0)], [(0.9, 0.0)]
+    for peds, counted in ((far, 0), (near, 1)):
+        env.world = custom_world((0.0, 0.0, 0.0), (0.0, 0.0), ped_pos=peds, params=EASY)
+        _, info = env.step(0.0, 0.0, True)  # the goal under the robot: the episode ends at once
+        assert info is not None and info["beeps"] == counted
 
 
 def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):

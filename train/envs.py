@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sli.runtime.interaction import SLI_REACH, Interaction
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
@@ -42,6 +43,7 @@ class EnvConfig:
     seed_base: int = 1_700_000  # training seeds, away from evaluation seeds and collection seeds
     # First seed PPO may not reach: the pipeline's oracle label episodes start there.
     seed_end: int = 1_900_000
+    sli_reach: float = SLI_REACH  # m: the SLI's beep counts only with somebody this close
 
     def __post_init__(self) -> None:
         if self.seed_end <= self.seed_base:
@@ -55,6 +57,7 @@ class Env:
         self.config, self.index, self.stride = config, index, stride
         self.episode = start
         self.observer = SimObserver()
+        self.sli = Interaction("sli", distance=config.sli_reach)
         self._reset()
 
     def _reset(self) -> None:
@@ -79,6 +82,9 @@ class Env:
     def step(self, v: float, omega: float, beep: bool) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
         w, r = self.world, self.config.reward
+        if beep:  # as on the robot (`sli.runtime.interaction`)
+            _, _, positions, _ = w.tracks()
+            beep = self.sli.sli_may_beep(positions - w.odom[:2])
         w.step(v, omega, beep)
         distance = self._goal_distance()
         reward = r.step + r.progress * (self.goal_distance - distance)
