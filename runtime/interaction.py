@@ -79,10 +79,12 @@ def parse_interaction(text: str) -> Interaction:
     reason."""
     name, _, args = text.strip().partition(":")
     name = name.lower()
-    if name == "none" or (name == "sli" and not args):
+    if name == "none":
         if args:
-            raise ValueError(f"interaction {name!r} takes no parameters: {text!r}")
-        return Interaction(name, distance=SLI_REACH if name == "sli" else 0.0)
+            raise ValueError(f"interaction 'none' takes no parameters: {text!r}")
+        return Interaction("none")
+    if name == "sli" and not args:
+        return Interaction("sli", distance=SLI_REACH)
     try:
         values = [float(a) for a in args.split(",")] if args else []
     except ValueError:
