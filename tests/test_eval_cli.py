@@ -90,6 +90,7 @@ def test_replay_scenario_on_real_trajectories(shared_data, tmp_path):
     "args,message",
     [
         (["--interaction", "fd:x"], "interaction parameters must be numbers"),
+        (["--interaction", "sli:1,2"], "unknown interaction"),
         (["--planner", "expert", "--interaction", "sli"], "needs a learned model"),
         (["--scenario", "maze"], "invalid choice"),
         (["--episodes", "0"], "--episodes must be at least 1"),

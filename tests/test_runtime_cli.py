@@ -50,6 +50,7 @@ def test_fast_episodes_write_stats_without_torch(tmp_path):
         (["--goal", "1,nan"], "finite"),
         (["--goal", "1"], "x,y"),
         (["--interaction", "loud"], "--interaction"),
+        (["--interaction", "sli:-1"], "--interaction: interaction parameters must be finite"),
         (["--rate", "0"], "--rate"),
         (["--beep-interval", "-1"], "--beep-interval must be >= 0 s"),
         (["--beep-interval", "nan"], "--beep-interval must be >= 0 s"),

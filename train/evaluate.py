@@ -46,12 +46,15 @@ def decide_beep(interaction: Interaction, world: World, beep_prob: float | None)
     """Whether the robot beeps this step under `interaction`."""
     if interaction.kind == "none":
         return False
-    if interaction.kind == "sli" and beep_prob is None:
-        raise ValueError("the sli interaction needs a planner that outputs a beep probability")
+    if interaction.kind == "sli":
+        if beep_prob is None:
+            raise ValueError("the sli interaction needs a planner that outputs a beep probability")
+        if beep_prob < BEEP_THRESHOLD:  # no tracker query on the steps the model is silent
+            return False
     _, _, positions, velocities = world.tracks()
     rel_pos = positions - world.odom[:2]
     if interaction.kind == "sli":
-        return beep_prob >= BEEP_THRESHOLD and interaction.sli_may_beep(rel_pos)
+        return interaction.sli_may_beep(rel_pos)
     return interaction.rule_beep(rel_pos, velocities)
 
 
