@@ -1,5 +1,5 @@
 """Time the two device codecs on what the robot receives most: one Kobuki feedback frame (the
-real 81-byte capture in ../shared/data/kobuki/feedback_real_1.bin, fed to a streaming parser as
+real 81-byte capture in tests/data/real/kobuki/feedback_real_1.bin, fed to a streaming parser as
 it arrives every 20 ms) and one UTM-30LX MD scan reply (1081 steps, 3-character encoding, line
 split + checksums + layout + decode to metres, as the driver does 40 times a second).
 
@@ -48,7 +48,7 @@ def main() -> int:
     if args.calls < 10_000 or args.scan_calls < 100:
         print("error: --calls must be >= 10000 and --scan-calls >= 100", file=sys.stderr)
         return 2
-    data = Path(os.environ.get("SLI_SHARED_DATA", ROOT.parent / "shared" / "data"))
+    data = ROOT / "tests" / "data" / "real"
     frame = (data / FRAME).read_bytes()
 
     parser = feedback_parser()

@@ -1,24 +1,14 @@
-"""Shared fixtures: where the real recordings live."""
+"""Shared fixtures: the real recordings in tests/data/real/."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def shared_data_dir() -> Path:
-    """`../shared/data` beside the project root, or $SLI_SHARED_DATA. Tests that need the real
-    recordings fail (not skip) when they are missing: they are part of the test suite."""
-    return Path(os.environ.get("SLI_SHARED_DATA", ROOT.parent / "shared" / "data"))
+from locations import REAL_DATA
 
 
 @pytest.fixture(scope="session")
-def shared_data() -> Path:
-    path = shared_data_dir()
-    if not path.is_dir():
-        pytest.fail(f"real recordings not found at {path} (set SLI_SHARED_DATA)")
-    return path
+def real_data() -> Path:
+    """The folder of real recordings that the repository carries (tests/data/README.md)."""
+    return REAL_DATA

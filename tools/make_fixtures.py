@@ -1,6 +1,6 @@
 """Regenerate the replay fixtures in tests/data/ (see tests/data/README.md).
 
-    .venv/bin/python tools/make_fixtures.py [--out tests/data] [--shared-data ../shared/data]
+    .venv/bin/python tools/make_fixtures.py [--out tests/data]
 
 - `emulated_turtlebot.mcap`: 3 s of the Kobuki and UTM-30LX emulators on pseudo-terminals,
   recorded through the real drivers by `sli-record`'s device session. The laser sees the
@@ -79,7 +79,6 @@ def record(out: Path, seconds: float, kobuki: KobukiEmulator | None, hokuyo: Hok
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "tests" / "data")
-    ap.add_argument("--shared-data", type=Path, default=ROOT.parent / "shared" / "data")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     with (
@@ -91,7 +90,8 @@ def main() -> int:
         record(args.out / "emulated_urg04lx.mcap", 2.0, None, urg)
     olin = args.out / "olin_urg04lx.mcap"
     olin.unlink(missing_ok=True)
-    report = import_ros_bag(args.shared_data / "laser" / "olin-urg04lx-lidar.bag", olin)
+    bag = ROOT / "tests" / "data" / "real" / "laser" / "olin-urg04lx-lidar.bag"
+    report = import_ros_bag(bag, olin)
     print(f"{report.line()}; {olin.stat().st_size} bytes", file=sys.stderr)
     return 0
 

@@ -18,8 +18,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from locations import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 SYSTEMD_DIR = ROOT / "systemd"
 INSTALL = SYSTEMD_DIR / "install.sh"
 UNITS = ["sli-runtime.service", "sli-record@.service"]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from locations import ROOT
 from zenoh_loopback import Collector, connected, loopback_endpoint, wait_for
 
 from sli.runtime.telemetry import Telemetry
@@ -24,7 +25,7 @@ from sli.runtime.zenoh_session import (
     options_from_args,
 )
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "telemetry.md"
+DOCS = ROOT / "docs" / "telemetry.md"
 OPERATOR_ZID = "a1b2c3d4e5f60718"
 STRANGER_ZID = "5eeeeeeeeeeeeee5"
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
+from locations import ROOT
 
-RULES = Path(__file__).resolve().parents[1] / "systemd" / "99-sli-robot.rules"
+RULES = ROOT / "systemd" / "99-sli-robot.rules"
 
 MATCH = frozenset({"==", "!="})
 ASSIGN = frozenset({"=", "+=", "-=", ":="})

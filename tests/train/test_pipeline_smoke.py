@@ -11,13 +11,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from locations import ROOT
 
 from sli.runtime.policy import Policy
 from sli.train.envs import EnvConfig
 from sli.train.pipeline import LABEL_SEED_BASE, PipelineConfig
 from sli.train.ppo import PPOConfig
 
-ROOT = Path(__file__).resolve().parent.parent
 STAGES = ["collect", "bc", "dagger1", "labels", "sl", "export", "ppo", "export_ppo"]
 OUTPUTS = [
     "data/bc0.npz",

@@ -16,8 +16,8 @@ def decode(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([*DECODE, *args], capture_output=True, text=True, timeout=60)
 
 
-def test_real_kobuki_frame(shared_data):
-    result = decode("kobuki", str(shared_data / "kobuki" / "feedback_real_1.bin"))
+def test_real_kobuki_frame(real_data):
+    result = decode("kobuki", str(real_data / "kobuki" / "feedback_real_1.bin"))
     assert result.returncode == 0, result.stderr
     (line,) = result.stdout.splitlines()
     basic = json.loads(line)["basic_sensor"]
@@ -28,8 +28,8 @@ def test_real_kobuki_frame(shared_data):
     assert counts["records"] == 1 and counts["errors"]["bad_checksum"] == 0
 
 
-def test_real_urg04lx_reply(shared_data):
-    result = decode("scip", str(shared_data / "hokuyo" / "urg04lx_gd_capture.scip"))
+def test_real_urg04lx_reply(real_data):
+    result = decode("scip", str(real_data / "hokuyo" / "urg04lx_gd_capture.scip"))
     assert result.returncode == 0, result.stderr
     (line,) = result.stdout.splitlines()
     reply = json.loads(line)
@@ -41,8 +41,8 @@ def test_real_urg04lx_reply(shared_data):
     assert json.loads(result.stderr)["errors"]["checksum"] == 0
 
 
-def test_garbage_is_counted_not_fatal(tmp_path, shared_data):
-    frame = (shared_data / "kobuki" / "feedback_real_1.bin").read_bytes()
+def test_garbage_is_counted_not_fatal(tmp_path, real_data):
+    frame = (real_data / "kobuki" / "feedback_real_1.bin").read_bytes()
     capture = tmp_path / "capture.bin"
     capture.write_bytes(b"\x00\xaa\x13garbage" + frame + frame[:40])
     result = decode("kobuki", str(capture))

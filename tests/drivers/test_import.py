@@ -32,8 +32,8 @@ def decoded(path: Path, topic: str) -> list:
         ]
 
 
-def test_olin_bag_in_metres_no_returns_as_inf_invalid_as_nan(shared_data: Path, tmp_path: Path):
-    bag = shared_data / "laser" / "olin-urg04lx-lidar.bag"
+def test_olin_bag_in_metres_no_returns_as_inf_invalid_as_nan(real_data: Path, tmp_path: Path):
+    bag = real_data / "laser" / "olin-urg04lx-lidar.bag"
     out = tmp_path / "olin.mcap"
     report = import_ros_bag(bag, out)
     assert (report.scans, report.beams) == (178, 512)
@@ -66,8 +66,8 @@ def test_olin_bag_in_metres_no_returns_as_inf_invalid_as_nan(shared_data: Path, 
     assert np.isposinf(scan.ranges).any()  # the bag's no-return beams
 
 
-def test_intel_log_scans_and_odometry(shared_data: Path, tmp_path: Path) -> None:
-    log = shared_data / "laser" / "intel-corrected.log.gz"
+def test_intel_log_scans_and_odometry(real_data: Path, tmp_path: Path) -> None:
+    log = real_data / "laser" / "intel-corrected.log.gz"
     out = tmp_path / "intel.mcap"
     report = import_carmen(log, out)
     assert (report.scans, report.beams, report.odometry) == (910, 180, 910)
@@ -198,9 +198,9 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([*RECORD, *args], capture_output=True, text=True, timeout=60)
 
 
-def test_cli_imports_and_refuses_in_one_line(shared_data: Path, tmp_path: Path) -> None:
+def test_cli_imports_and_refuses_in_one_line(real_data: Path, tmp_path: Path) -> None:
     out = tmp_path / "intel.mcap"
-    ok = run_cli("import-carmen", str(shared_data / "laser" / "intel-corrected.log.gz"), str(out))
+    ok = run_cli("import-carmen", str(real_data / "laser" / "intel-corrected.log.gz"), str(out))
     assert ok.returncode == 0, ok.stderr
     assert "910 scans of 180 beams" in ok.stderr
     info = run_cli("info", str(out))

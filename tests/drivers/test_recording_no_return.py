@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from locations import DATA
 from mcap.reader import make_reader
 
 from sli.drivers.base import Scan
@@ -20,7 +21,6 @@ from sli.drivers.recording_format import scan_from_json, scan_json
 from sli.drivers.recording_reader import RecordingReader
 from sli.drivers.replay_robot import ReplayRobot
 
-DATA = Path(__file__).parent / "data"
 OLD_FIXTURES = ("emulated_turtlebot.mcap", "emulated_urg04lx.mcap", "olin_urg04lx.mcap")
 
 

@@ -32,8 +32,8 @@ def exported(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def real_scan(shared_data):
-    with gzip.open(shared_data / "laser" / "intel-corrected.log.gz", "rt") as log:
+def real_scan(real_data):
+    with gzip.open(real_data / "laser" / "intel-corrected.log.gz", "rt") as log:
         fields = next(line.split() for line in log if line.startswith("FLASER "))
     n = int(fields[1])
     ranges = np.array(fields[2 : 2 + n], np.float32)

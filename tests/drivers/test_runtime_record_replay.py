@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
+
+from locations import DATA
 
 from sli.drivers.recording_reader import summarize
 
 RUNTIME = (sys.executable, "-m", "sli.runtime.cli")
-FIXTURES = Path(__file__).resolve().parent / "data"
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -44,7 +44,7 @@ def test_record_then_replay_the_recording(tmp_path):
 
 def test_replay_of_recorded_device_bytes_runs_the_codecs(tmp_path):
     stats = tmp_path / "stats.json"
-    result = run("--robot", "replay", "--replay", str(FIXTURES / "emulated_turtlebot.mcap"),
+    result = run("--robot", "replay", "--replay", str(DATA / "emulated_turtlebot.mcap"),
                  "--fast", "--goal", "2,0", "--stats-json", str(stats))  # fmt: skip
     assert result.returncode == 0, result.stderr
     report = json.loads(stats.read_text())

@@ -40,8 +40,8 @@ from sli.drivers.kobuki.parser import command_parser, feedback_parser
 
 
 @pytest.fixture(scope="module")
-def real_frame(shared_data):
-    return (shared_data / "kobuki" / "feedback_real_1.bin").read_bytes()
+def real_frame(real_data):
+    return (real_data / "kobuki" / "feedback_real_1.bin").read_bytes()
 
 
 def test_real_frame_decodes_to_documented_values(real_frame):

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from locations import ROOT
 from rosbags.highlevel import AnyReader
 
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.spec import SPEC_V1
 
-ROOT = Path(__file__).resolve().parents[1]
 FREE, OCC, UNK = SPEC_V1.free, SPEC_V1.occupied, SPEC_V1.unknown
 RES, HALF, SIZE = SPEC_V1.resolution, SPEC_V1.half_extent, SPEC_V1.map_size
 CARMEN_NO_RETURN = 81.0
@@ -73,15 +73,15 @@ def bag_scans(path: Path, every: int) -> list[tuple[np.ndarray, np.ndarray, floa
 
 
 @pytest.fixture(scope="module")
-def intel(shared_data):
-    scans = carmen_scans(shared_data / "laser" / "intel-corrected.log.gz", every=10)
+def intel(real_data):
+    scans = carmen_scans(real_data / "laser" / "intel-corrected.log.gz", every=10)
     assert len(scans) == 91 and all(len(s[0]) == 180 for s in scans)
     return scans
 
 
 @pytest.fixture(scope="module")
-def olin(shared_data):
-    scans = bag_scans(shared_data / "laser" / "olin-urg04lx-lidar.bag", every=5)
+def olin(real_data):
+    scans = bag_scans(real_data / "laser" / "olin-urg04lx-lidar.bag", every=5)
     assert len(scans) == 36 and all(len(s[0]) == 512 for s in scans)
     return scans
 

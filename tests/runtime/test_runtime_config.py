@@ -5,9 +5,9 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
-from sli.runtime.cli import build_parser
+from locations import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+from sli.runtime.cli import build_parser
 
 
 def _env_value(path: Path, key: str) -> str:

@@ -68,8 +68,8 @@ def test_render_and_animation(tmp_path):
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 
 
-def test_replay_scenario_on_real_trajectories(shared_data, tmp_path):
-    path = shared_data / "pedestrians" / "biwi_eth.txt"
+def test_replay_scenario_on_real_trajectories(real_data, tmp_path):
+    path = real_data / "pedestrians" / "biwi_eth.txt"
     out = sli_eval(
         "--scenario",
         "replay",

@@ -77,8 +77,8 @@ def test_random_pedestrians_pick_new_goals_on_arrival():
     assert np.all(w.obstacles.clearance(w.ped_goal) > P.ped_radius)
 
 
-def test_replay_reads_real_trajectories(shared_data):
-    path = shared_data / "pedestrians" / "biwi_eth.txt"
+def test_replay_reads_real_trajectories(real_data):
+    path = real_data / "pedestrians" / "biwi_eth.txt"
     traj = load_trajectories(path)
     assert traj.step_s == 0.4 and len(traj.ids) == 360
     assert traj.positions.shape[0] == (12380 - 780) // 10 + 1
@@ -106,8 +106,8 @@ def test_replay_reads_real_trajectories(shared_data):
     assert gap >= P.robot_radius + P.ped_radius + P.robot_ped_spawn_gap
 
 
-def test_replay_velocities_take_pedestrians_to_the_next_sample(shared_data):
-    path = shared_data / "pedestrians" / "biwi_hotel.txt"
+def test_replay_velocities_take_pedestrians_to_the_next_sample(real_data):
+    path = real_data / "pedestrians" / "biwi_hotel.txt"
     params = dataclasses.replace(P, replay_trajectories=str(path))
     w = make_world("replay", 3, params)
     moved = 0

@@ -17,8 +17,8 @@ from sli.drivers.hokuyo.scip import (
 )
 
 
-def test_real_capture(shared_data):
-    records, errors = decode_bytes((shared_data / "hokuyo/urg04lx_gd_capture.scip").read_bytes())
+def test_real_capture(real_data):
+    records, errors = decode_bytes((real_data / "hokuyo/urg04lx_gd_capture.scip").read_bytes())
     assert errors == {
         "checksum": 0,
         "malformed": 0,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from locations import DATA
 
 from sli.drivers.base import Odometry, RobotError, Scan
 from sli.drivers.hokuyo.emulator import HokuyoEmulator
@@ -19,7 +20,6 @@ from sli.drivers.recording_format import odometry_from_json, scan_from_json
 from sli.drivers.recording_reader import RecordingReader
 from sli.drivers.replay_robot import ReplayRobot
 
-DATA = Path(__file__).parent / "data"
 TURTLEBOT = DATA / "emulated_turtlebot.mcap"
 URG = DATA / "emulated_urg04lx.mcap"
 OLIN = DATA / "olin_urg04lx.mcap"

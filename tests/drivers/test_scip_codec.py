@@ -104,8 +104,8 @@ def test_scan_request_round_trips_through_its_command():
         ScanRequest.from_echo(b"MD00001080010")
 
 
-def test_real_urg04lx_capture_decodes(shared_data):
-    raw = (shared_data / CAPTURE).read_bytes()
+def test_real_urg04lx_capture_decodes(real_data):
+    raw = (real_data / CAPTURE).read_bytes()
     lines = raw.split(b"\n")
     assert lines[0] == b"GD0044072501"
     # Independent check of the file itself: every line after the echo carries a valid sum.
@@ -136,8 +136,8 @@ def test_real_urg04lx_capture_decodes(shared_data):
     assert 0.5 < float(np.median(valid)) < 5.0  # an indoor scene
 
 
-def test_capture_decodes_the_same_in_any_chunking(shared_data):
-    raw = (shared_data / CAPTURE).read_bytes()
+def test_capture_decodes_the_same_in_any_chunking(real_data):
+    raw = (real_data / CAPTURE).read_bytes()
     whole = ReplyParser().feed(raw)
     rng = np.random.default_rng(1)
     for line_end in (b"\n", b"\r", b"\r\n"):

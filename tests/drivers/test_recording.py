@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from locations import DATA
 from mcap.reader import make_reader
 
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan
@@ -26,7 +27,6 @@ from sli.drivers.recording_format import (
 )
 from sli.drivers.recording_reader import RecordingReader, summarize
 
-DATA = Path(__file__).parent / "data"
 FIXTURE = DATA / "emulated_turtlebot.mcap"
 
 

@@ -221,11 +221,11 @@ def test_bad_robot_id_is_a_usage_error():
     assert "--robot-id" in result.stderr and "Traceback" not in result.stderr
 
 
-def test_replay_scenario_runs_real_trajectories(shared_data, tmp_path):
+def test_replay_scenario_runs_real_trajectories(real_data, tmp_path):
     stats = tmp_path / "stats.json"
     result = run_runtime(
         "--robot", "sim", "--scenario", "replay", "--fast", "--episodes", "1", "--no-telemetry",
-        "--quiet", "--trajectories", str(shared_data / "pedestrians" / "biwi_eth.txt"),
+        "--quiet", "--trajectories", str(real_data / "pedestrians" / "biwi_eth.txt"),
         "--stats-json", str(stats),
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
