@@ -53,12 +53,17 @@ def test_paper_planner_has_the_papers_widths():
 def test_interaction_net_is_three_convs_then_fc_with_the_command():
     net = InteractionNet(InteractionConfig(conv_channels=(8, 16, 16), fc_width=64))
     assert layer_shapes(net) == [
-        ("Conv2d", (8, 3, 3, 3)),
+        ("Conv2d", (8, 4, 3, 3)),  # the pedestrian map and each cell's distance
         ("Conv2d", (16, 8, 3, 3)),
         ("Conv2d", (16, 16, 3, 3)),
         ("Linear", (64, 6 * 6 * 16 + 2)),  # features + (v, ω)
         ("Linear", (2, 64)),
     ]
+    distance = net.distance[0, 0]
+    assert distance.shape == (48, 48)
+    assert distance[23, 23] == distance[24, 24] == distance.min() < 0.03
+    ahead = math.hypot(3.0 - 0.0625, 0.0625) / 3.0  # row 0 is 3 m ahead
+    assert float(distance[0, 24]) == pytest.approx(ahead, abs=1e-6)
 
 
 def test_compact_fused_model_is_small():
