@@ -4,21 +4,19 @@ The rules see pedestrians relative to the robot: `rel_pos` = pedestrian − robo
 `vel` = pedestrian velocity, both in one common frame (rotation does not change the rules).
 The learned SLI policy is the `beep` output of the ONNX model; these rules are its baselines.
 
-SLI beeps only while some pedestrian is within its reach (`sli:D`, default `SLI_REACH`): the
-oracle labels every situation with nobody that close "no beep" by rule (a beep moves nobody
-there), but the network sees positions on a 0.125 m grid and cannot draw that line itself; more
-than 40 % of the bundled model's beeps came with the nearest pedestrian just outside it, where
-they changed no outcome (MODEL_CARD.md). The tracks that the pedestrian map is drawn from give
-the distance exactly, so the rule is applied to them.
+`sli` is the model's decision alone. `sli:D` adds a hand rule on top of it: the model's beep
+counts only while a tracked pedestrian is within D of the robot (the tracks that the pedestrian
+map is drawn from give that distance exactly).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-SLI_REACH = 1.0  # m, centre to centre: the beep radius the SLI's labels assume (SimParams)
+SLI_REACH = math.inf  # m: plain `sli` has no distance rule on top of the model
 
 
 def fd_beep(rel_pos: np.ndarray, distance: float) -> bool:
@@ -60,8 +58,9 @@ class Interaction:
         raise ValueError("the sli interaction is decided by the model, not by a rule")
 
     def sli_may_beep(self, rel_pos: np.ndarray) -> bool:
-        """Whether a pedestrian is within SLI's reach, so that the model's beep can count."""
-        return fd_beep(rel_pos, self.distance)
+        """Whether the model's beep can count: always without a reach, else while a
+        pedestrian is within it."""
+        return math.isinf(self.distance) or fd_beep(rel_pos, self.distance)
 
     def label(self) -> str:
         """The paper's name for this method (Table II)."""

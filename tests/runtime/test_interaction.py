@@ -28,7 +28,7 @@ def test_fdv_needs_near_fast_and_towards():
     [
         ("none", "Base"),
         ("sli", "SLI"),
-        ("sli:1.0", "SLI"),
+        ("sli:1.0", "SLI(reach 1)"),
         ("sli:1.5", "SLI(reach 1.5)"),
         ("fd:1.0", "FD(1)"),
         ("fdv:1.0,0.3", "FDV(1, 0.3)"),
@@ -38,14 +38,15 @@ def test_parse_valid(text, label):
     assert parse_interaction(text).label() == label
 
 
-def test_sli_reach_defaults_to_the_beep_radius_of_its_labels():
-    from sli.sim.params import SimParams
-
+def test_plain_sli_is_the_model_alone_and_sli_d_adds_a_reach():
     sli = parse_interaction("sli")
-    assert sli.distance == SLI_REACH == SimParams().beep_radius
-    assert sli.sli_may_beep(np.array([[3.0, 0.0], [0.6, -0.7]]))  # 0.92 m away
-    assert not sli.sli_may_beep(np.array([[0.8, 0.7]]))  # 1.06 m away
-    assert not sli.sli_may_beep(np.zeros((0, 2)))
+    assert sli.distance == SLI_REACH
+    assert sli.sli_may_beep(np.array([[3.0, 0.0]]))
+    assert sli.sli_may_beep(np.zeros((0, 2)))
+    gated = parse_interaction("sli:1.0")
+    assert gated.sli_may_beep(np.array([[3.0, 0.0], [0.6, -0.7]]))  # 0.92 m away
+    assert not gated.sli_may_beep(np.array([[0.8, 0.7]]))  # 1.06 m away
+    assert not gated.sli_may_beep(np.zeros((0, 2)))
 
 
 @pytest.mark.parametrize(
