@@ -49,6 +49,9 @@ class CollectConfig:
     # How the robot beeps on the steps the oracle does not label: a rule keeps the pedestrians,
     # who do not see the robot, out of its way, as the SLI module will when the planner runs.
     beep: str = "none"
+    # Probability that a whole episode is collected with the rule silent: pedestrians who do not
+    # see the robot then walk into it unless the driver dodges, so the expert's labels show how.
+    silent_prob: float = 0.0
     oracle: OracleConfig = field(default_factory=OracleConfig)
     params: SimParams = field(default_factory=SimParams)
 
@@ -60,7 +63,8 @@ def run_collect_episode(
     world = make_world(scenario, seed, config.params)
     expert, observer = ExpertPlanner(), SimObserver()
     oracle = OracleLabeller(config.oracle)
-    beep_rule = parse_interaction(config.beep)
+    silent = np.random.default_rng([seed, 11]).random() < config.silent_prob
+    beep_rule = parse_interaction("none" if silent else config.beep)
     rng = np.random.default_rng([seed, 7])
     bc: dict[str, list] = {k: [] for k in ("sensor_map", "ped_map", "goal", "action")}
     sli: dict[str, list] = {k: [] for k in ("ped_map", "sensor_map", "command", "label")}

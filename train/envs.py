@@ -44,6 +44,8 @@ class EnvConfig:
     # First seed PPO may not reach: the pipeline's oracle label episodes start there.
     seed_end: int = 1_900_000
     sli_reach: float = SLI_REACH  # m: the SLI's beep counts only with somebody this close
+    # Every k-th environment never beeps (0: none): there the planner must dodge on its own.
+    silent_every: int = 4
 
     def __post_init__(self) -> None:
         if self.seed_end <= self.seed_base:
@@ -58,6 +60,7 @@ class Env:
         self.episode = start
         self.observer = SimObserver()
         self.sli = Interaction("sli", distance=config.sli_reach)
+        self.silent = config.silent_every > 0 and index % config.silent_every == 0
         self._reset()
 
     def _reset(self) -> None:
@@ -82,6 +85,7 @@ class Env:
     def step(self, v: float, omega: float, beep: bool) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
         w, r = self.world, self.config.reward
+        beep = beep and not self.silent
         if beep:  # as on the robot (`sli.runtime.interaction`)
             _, _, positions, _ = w.tracks()
             beep = self.sli.sli_may_beep(positions - w.odom[:2])

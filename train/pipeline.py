@@ -56,10 +56,11 @@ class PipelineConfig:
     dagger_rounds: int = 6
     dagger_episodes: int = 50  # per scenario and round
     dagger_beta: float = 0.2  # probability that the expert drives a DAgger step
-    # How the robot beeps while imitation data is collected. With FD(1.0) the planner learns to
-    # rely on beeps; without ("none") it learned neither to dodge nor to rely on them, and did
-    # worse with SLI (random 0.30 against 0.47 success, circular 0.35 against 0.89; MODEL_CARD.md).
+    # How the robot beeps while imitation data is collected: by FD(1.0), except in a share of
+    # the episodes where nobody is asked to yield, so the planner also learns to dodge
+    # (MODEL_CARD.md has what each choice gave).
     collect_beep: str = "fd:1.0"
+    collect_silent_prob: float = 0.5
     label_episodes: int = 100  # per scenario, driven by the imitation planner
     label_prob: float = 0.5  # probability that a step of those episodes is labelled
     sl_samples: int = 10_000
@@ -122,7 +123,9 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         _write_json(summary_path, summary)
         log(f"[{name}] finished in {time.monotonic() - start:.0f} s")
 
-    collect_cfg = CollectConfig(sli_prob=0.0, beep=config.collect_beep)
+    collect_cfg = CollectConfig(
+        sli_prob=0.0, beep=config.collect_beep, silent_prob=config.collect_silent_prob
+    )
     stage("collect", out / "data/bc0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
     stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
     previous = out / "ckpt/bc.pt"
