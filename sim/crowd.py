@@ -28,7 +28,14 @@ def _rvo():
 class OrcaSolver:
     """One ORCA step for `n_peds` pedestrians (plus the robot as the last agent if visible)."""
 
-    def __init__(self, params: SimParams, n_peds: int, obstacles: Obstacles, robot_visible: bool):
+    def __init__(
+        self,
+        params: SimParams,
+        n_peds: int,
+        obstacles: Obstacles,
+        robot_visible: bool,
+        max_speed: float | None = None,
+    ):
         pyrvo = _rvo()
         self.n_peds = n_peds
         self.robot_visible = robot_visible
@@ -42,7 +49,7 @@ class OrcaSolver:
                 params.orca_time_horizon,
                 params.orca_time_horizon_obst,
                 params.ped_radius,
-                params.ped_max_speed,
+                params.ped_max_speed if max_speed is None else max_speed,
             )
         if robot_visible:
             sim.add_agent(

@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 SCENARIOS = ("random", "circular", "replay")
 ARRIVAL_MODES = ("repick", "stop")
 PED_LASER_MODELS = ("legs", "discs")
+REPLAY_MODES = ("reactive", "exact")
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,11 @@ class SimParams:
     # --- scenario: replay (ETH/UCY `frame ped_id x y` files) ---
     replay_trajectories: str = ""  # path of the trajectory file (required for "replay")
     replay_step_s: float = 0.4  # s between two annotated frames of the file
+    # "reactive": recorded pedestrians walk their recorded course as their preferred velocity
+    # under ORCA + ERVO (a beep pushes them, then they rejoin it); "exact": the file as it is.
+    replay_mode: str = "reactive"
+    replay_return_time: float = 1.0  # s, a displaced pedestrian closes its gap to the course
+    replay_max_speed: float = 2.5  # m/s, ORCA's bound for replayed pedestrians
 
     # --- laser: Hokuyo UTM-30LX ---
     laser_beams: int = 1081
@@ -212,6 +218,8 @@ class SimParams:
                 raise ValueError(f"sim parameter {name} must be one of {', '.join(ARRIVAL_MODES)}")
         if self.laser_ped_model not in PED_LASER_MODELS:
             raise ValueError(f"sim parameter laser_ped_model must be one of {PED_LASER_MODELS}")
+        if self.replay_mode not in REPLAY_MODES:
+            raise ValueError(f"sim parameter replay_mode must be one of {', '.join(REPLAY_MODES)}")
         return self
 
 

@@ -1,9 +1,12 @@
-"""Real pedestrian trajectories in the ETH/UCY text format (`frame ped_id x y`, one row each).
+"""Real pedestrian trajectories in the ETH/UCY text formats, one row per pedestrian and frame:
+`frame ped_id x y`, or the BIWI `obsmat.txt` layout `frame ped_id x z y vx vz vy` (8 columns,
+the ground plane is x-y; its velocities are not used, they follow from the positions).
 
 The file is resampled once onto its regular frame grid (`step_s` apart, 0.4 s for ETH/UCY):
 `positions[f, p]` is pedestrian p at frame f, linearly interpolated across frames where the
 annotation skipped it, NaN before its first and after its last annotation. Replayed pedestrians
-move along straight lines between frames and do not react to anything.
+move along straight lines between frames; how they react to the robot is the world's business
+(`replay_mode` in `SimParams`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ class Trajectories:
     step_s: float
     ids: np.ndarray  # [P] int64, the file's pedestrian ids
     positions: np.ndarray  # [F, P, 2] float64, NaN where the pedestrian is not in the scene
+    last_line: int  # line number of the file's last row, for messages about the whole file
 
     @property
     def duration(self) -> float:
@@ -56,7 +60,7 @@ def load_trajectories(path: str | os.PathLike, step_s: float = 0.4) -> Trajector
 
 @lru_cache(maxsize=8)
 def _load_cached(path: str, _size: int, _mtime: int, step_s: float) -> Trajectories:
-    rows = _parse_rows(path)
+    rows, last_line = _parse_rows(path)
     frames, ids = rows[:, 0], rows[:, 1]
     unique_frames = np.unique(frames)
     if len(unique_frames) < 2:
@@ -83,11 +87,20 @@ def _load_cached(path: str, _size: int, _mtime: int, step_s: float) -> Trajector
         positions[span, p, 0] = np.interp(span, f_p, xy[:, 0])
         positions[span, p, 1] = np.interp(span, f_p, xy[:, 1])
     positions.setflags(write=False)
-    return Trajectories(path=path, step_s=step_s, ids=ped_ids, positions=positions)
+    return Trajectories(
+        path=path, step_s=step_s, ids=ped_ids, positions=positions, last_line=last_line
+    )
 
 
-def _parse_rows(path: str) -> np.ndarray:
+# Columns of (frame, ped_id, x, y) in each accepted layout, by its number of columns.
+LAYOUTS = {4: (0, 1, 2, 3), 8: (0, 1, 2, 4)}
+
+
+def _parse_rows(path: str) -> tuple[np.ndarray, int]:
+    """Rows [n, 4] of (frame, ped_id, x, y) and the line number of the last one."""
     rows = []
+    layout = None
+    lineno = 0
     try:
         with open(path, encoding="utf-8") as fh:
             for lineno, line in enumerate(fh, start=1):
@@ -95,23 +108,25 @@ def _parse_rows(path: str) -> np.ndarray:
                 if not text or text.startswith("#"):
                     continue
                 parts = text.split()
-                if len(parts) != 4:
+                where = f"trajectory file {path}, line {lineno}"
+                if len(parts) not in LAYOUTS:
                     raise ValueError(
-                        f"trajectory file {path}, line {lineno}: expected 4 columns "
-                        f"'frame ped_id x y', got {len(parts)}"
+                        f"{where}: expected 4 columns 'frame ped_id x y' or the 8 of obsmat.txt "
+                        f"'frame ped_id x z y vx vz vy', got {len(parts)}"
                     )
+                if layout is None:
+                    layout = len(parts)
+                elif len(parts) != layout:
+                    raise ValueError(f"{where}: {len(parts)} columns after rows of {layout}")
                 try:
-                    values = [float(p) for p in parts]
+                    numbers = [float(part) for part in parts]
                 except ValueError:
-                    raise ValueError(
-                        f"trajectory file {path}, line {lineno}: not numbers: {text[:60]!r}"
-                    ) from None
-                if not all(math.isfinite(v) for v in values):
-                    raise ValueError(f"trajectory file {path}, line {lineno}: non-finite value")
+                    raise ValueError(f"{where}: not numbers: {text[:60]!r}") from None
+                if not all(math.isfinite(v) for v in numbers):
+                    raise ValueError(f"{where}: non-finite value")
+                values = [numbers[i] for i in LAYOUTS[layout]]
                 if values[0] != round(values[0]) or values[1] != round(values[1]):
-                    raise ValueError(
-                        f"trajectory file {path}, line {lineno}: frame and ped_id must be integers"
-                    )
+                    raise ValueError(f"{where}: frame and ped_id must be integers")
                 rows.append(values)
     except UnicodeDecodeError:
         raise ValueError(f"trajectory file {path}: not a text file") from None
@@ -119,4 +134,4 @@ def _parse_rows(path: str) -> np.ndarray:
         raise ValueError(f"cannot read trajectory file {path}: {exc.strerror}") from None
     if not rows:
         raise ValueError(f"trajectory file {path}: no trajectory rows")
-    return np.asarray(rows, dtype=np.float64)
+    return np.asarray(rows, dtype=np.float64), lineno

@@ -274,8 +274,8 @@ def _replay(params: SimParams, rng: np.random.Generator) -> ScenarioSetup:
     window = math.ceil((params.episode_duration + params.ped_period) / traj.step_s) + 1
     if len(traj.positions) <= window:
         raise ValueError(
-            f"trajectory file {traj.path} covers {traj.duration:.1f} s, shorter than one "
-            f"episode ({params.episode_duration:.1f} s)"
+            f"trajectory file {traj.path}, line {traj.last_line} (its last): the file covers "
+            f"{traj.duration:.1f} s, shorter than one episode ({params.episode_duration:.1f} s)"
         )
     rr, pr = params.robot_radius, params.ped_radius
     clear = rr + pr + params.robot_ped_spawn_gap

@@ -121,9 +121,13 @@ class World:
         self._replay = setup.replay
         self._laser = Laser(params)
         n = len(self.ped_ids)
-        reactive = setup.replay is None and n > 0
+        self._follows_replay = setup.replay is not None and params.replay_mode == "reactive"
+        max_speed = params.replay_max_speed if self._follows_replay else None
+        reactive = n > 0 and (setup.replay is None or self._follows_replay)
         self._solver = (
-            OrcaSolver(params, n, setup.obstacles, params.ped_sees_robot) if reactive else None
+            OrcaSolver(params, n, setup.obstacles, params.ped_sees_robot, max_speed)
+            if reactive
+            else None
         )
         self._time_limit = params.max_steps * params.fine_per_control
 
@@ -205,20 +209,26 @@ class World:
         p = self.params
         if len(self.ped_ids) == 0:
             return
-        if self._replay is not None:
+        if self._replay is not None and not self._follows_replay:
             self._sample_replay()
         else:
-            self._update_goals()
-            pref = preferred_velocities(
-                self.ped_pos, self.ped_goal, self.ped_speeds, self.ped_moving, p.ped_period
-            )
+            if self._replay is None:
+                self._update_goals()
+                pref = preferred_velocities(
+                    self.ped_pos, self.ped_goal, self.ped_speeds, self.ped_moving, p.ped_period
+                )
+            else:
+                pref = self._recorded_course()
             robot_xy = self.robot[:2]
             yaw, v = self.robot[2], self.robot[3]
             robot_vel = np.array([v * math.cos(yaw), v * math.sin(yaw)])
-            vel = self._solver.velocities(self.ped_pos, self.ped_vel, pref, robot_xy, robot_vel)
+            act = self.ped_active[:, None]
+            # Pedestrians not in the scene stand far apart, out of everyone's ORCA neighbourhood.
+            pos = np.where(act, self.ped_pos, self._far_away)
+            vel = self._solver.velocities(pos, self.ped_vel, pref, robot_xy, robot_vel)
             if self.beeping:
                 vel += ervo_push(self.ped_pos, robot_xy, p.beep_radius, p.beep_push)
-            self.ped_vel = vel
+            self.ped_vel = np.where(act, vel, 0.0)
         speed = norm(self.ped_vel[:, 0], self.ped_vel[:, 1])
         walking = speed > 0.05
         self.ped_heading = np.where(
@@ -244,6 +254,26 @@ class World:
         self.ped_pos = pos
         self.ped_vel = np.where((present & present_ahead)[:, None], (ahead - pos) / period, 0.0)
         self.ped_active = present
+
+    def _recorded_course(self) -> np.ndarray:
+        """Reactive replay: pedestrians present in the file now are in the scene (one entering
+        appears where the file puts it); each would like to walk at its recorded velocity plus
+        what closes its gap to the recorded position within `replay_return_time`."""
+        src, p = self._replay, self.params
+        now = src.t0 + self.time
+        recorded, present = src.trajectories.at(now, src.columns)
+        ahead, present_ahead = src.trajectories.at(now + p.ped_period, src.columns)
+        entering = present & ~self.ped_active
+        self.ped_pos[entering] = recorded[entering]
+        self.ped_active = present
+        course = (present & present_ahead)[:, None]
+        pref = (ahead - recorded) / p.ped_period + (recorded - self.ped_pos) / p.replay_return_time
+        return np.where(course, pref, 0.0)
+
+    @property
+    def _far_away(self) -> np.ndarray:
+        n = len(self.ped_ids)
+        return np.column_stack([1e6 + 100.0 * np.arange(n), np.zeros(n)])
 
     def _update_goals(self) -> None:
         d = self.ped_goal - self.ped_pos

@@ -89,10 +89,10 @@ def test_replay_reads_real_trajectories(real_data):
     pos, _ = traj.at(0.2, np.array([0]))
     assert np.allclose(pos[0], [(8.46 + 9.57) / 2, (3.59 + 3.79) / 2])
 
-    params = dataclasses.replace(P, replay_trajectories=str(path))
+    params = dataclasses.replace(P, replay_trajectories=str(path), replay_mode="exact")
     w = make_world("replay", 0, params)
     assert w.scenario == "replay" and w.ped_active.any()
-    # Non-reactive: the replayed positions follow the file whatever the robot does.
+    # Exact replay: the replayed positions follow the file whatever the robot does.
     a, b = make_world("replay", 0, params), make_world("replay", 0, params)
     for _ in range(30):
         a.step(0.6, 0.5, beep=True)
@@ -108,7 +108,7 @@ def test_replay_reads_real_trajectories(real_data):
 
 def test_replay_velocities_take_pedestrians_to_the_next_sample(real_data):
     path = real_data / "pedestrians" / "biwi_hotel.txt"
-    params = dataclasses.replace(P, replay_trajectories=str(path))
+    params = dataclasses.replace(P, replay_trajectories=str(path), replay_mode="exact")
     w = make_world("replay", 3, params)
     moved = 0
     for _ in range(10):
@@ -120,6 +120,74 @@ def test_replay_velocities_take_pedestrians_to_the_next_sample(real_data):
     assert moved > 0
 
 
+def _straight_walker(tmp_path, seconds: float = 40.0):
+    """A file with one pedestrian walking along y = 0 at 1 m/s (frames 0.4 s apart)."""
+    path = tmp_path / "walker.txt"
+    frames = range(int(seconds / 0.4) + 1)
+    path.write_text("".join(f"{10 * f} 1 {-20.0 + 0.4 * f:.2f} 0.0\n" for f in frames))
+    return path
+
+
+def _reactive_world(path, seed=0):
+    params = dataclasses.replace(P, replay_trajectories=str(path))
+    return make_world("replay", seed, params), load_trajectories(path)
+
+
+def test_reactive_replay_walks_the_recorded_course_when_nobody_beeps(real_data):
+    w, traj = _reactive_world(real_data / "pedestrians" / "biwi_eth.txt", seed=0)
+    src = w._replay
+    gaps = []
+    for _ in range(100):
+        w.step(0.0, 0.0)
+        recorded, present = traj.at(src.t0 + w.time, src.columns)
+        both = present & w.ped_active
+        gaps.extend(np.hypot(*(w.ped_pos[both] - recorded[both]).T))
+    # ORCA keeps them apart where the recording has them closer than two body radii, so they
+    # do not follow it to the centimetre, but they stay on their course.
+    assert len(gaps) > 100 and np.median(gaps) < 0.3
+
+
+def test_a_beep_pushes_a_replayed_pedestrian_who_then_rejoins_the_course(tmp_path):
+    w, traj = _reactive_world(_straight_walker(tmp_path))
+    src = w._replay
+    recorded_at = lambda: traj.at(src.t0 + w.time, src.columns)[0][0]  # noqa: E731
+    # Stand the robot 0.6 m beside the pedestrian's course, just ahead of it.
+    w.robot[:] = [recorded_at()[0] + 0.5, -0.6, 0.0, 0.0, 0.0]
+    w.odom[:] = w.robot[:3]
+    for _ in range(8):
+        w.step(0.0, 0.0, beep=True)
+    pushed = w.ped_pos[0] - recorded_at()
+    assert pushed[1] > 0.3  # away from the robot, which stands at y = -0.6
+    for _ in range(40):
+        w.step(0.0, 0.0)
+    assert np.hypot(*(w.ped_pos[0] - recorded_at())) < 0.1
+
+
+def test_exact_replay_ignores_the_beep(tmp_path):
+    path = _straight_walker(tmp_path)
+    params = dataclasses.replace(P, replay_trajectories=str(path), replay_mode="exact")
+    w, traj = make_world("replay", 0, params), load_trajectories(path)
+    w.robot[:2] = [traj.at(w._replay.t0, w._replay.columns)[0][0][0], -0.6]
+    for _ in range(8):
+        w.step(0.0, 0.0, beep=True)
+    assert np.allclose(w.ped_pos[0], traj.at(w._replay.t0 + w.time, w._replay.columns)[0][0])
+
+
+def test_obsmat_layout_reads_the_same_ground_positions(tmp_path, real_data):
+    rows = (real_data / "pedestrians" / "biwi_eth.txt").read_text().splitlines()[:400]
+    plain, obsmat = tmp_path / "plain.txt", tmp_path / "obsmat.txt"
+    plain.write_text("\n".join(rows) + "\n")
+    lines = []
+    for row in rows:
+        frame, ped, x, y = row.split()
+        # obsmat.txt: frame, id, x, z (height, unused), y, vx, vz, vy in its own notation
+        lines.append(f"{float(frame):.7e} {float(ped):.7e} {x} 0.0 {y} 0.1 0.0 -0.1")
+    obsmat.write_text("\n".join(lines) + "\n")
+    a, b = load_trajectories(plain), load_trajectories(obsmat)
+    assert np.array_equal(a.ids, b.ids)
+    assert np.array_equal(a.positions, b.positions, equal_nan=True)
+
+
 # ----- errors -----
 
 
@@ -127,14 +195,16 @@ def test_replay_velocities_take_pedestrians_to_the_next_sample(real_data):
     "content,message",
     [
         ("", "no trajectory rows"),
-        ("1 2 3\n", "expected 4 columns"),
+        ("1 2 3\n", "line 1: expected 4 columns"),
+        ("0 1 1 2 0 0 0 0\n10 1 2 2\n", "line 2: 4 columns after rows of 8"),
+        ("0 1 1 0 2 0 inf 0\n", "line 1: non-finite"),
         ("10 1 a b\n", "not numbers"),
         ("10 1 nan 2\n20 1 1 2\n", "non-finite"),
         ("10.5 1 1 2\n20 1 1 2\n", "integers"),
         ("10 1 1 2\n10 1 3 4\n20 1 1 1\n", "twice in one frame"),
         ("10 1 1 2\n", "two distinct frames"),
         ("0 1 1 2\n10 1 1 2\n25 1 1 2\n", "regular grid"),
-        ("0 1 1 2\n10 1 2 2\n", "shorter than one episode"),
+        ("0 1 1 2\n10 1 2 2\n", "line 2 \\(its last\\).*shorter than one episode"),
     ],
 )
 def test_bad_trajectory_files_are_rejected_clearly(tmp_path, content, message):
