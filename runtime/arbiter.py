@@ -26,6 +26,7 @@ from sli.runtime.interaction import Interaction, parse_interaction
 
 SLI = parse_interaction("sli")
 DEFAULT_INTERVAL_S = 0.4
+BEEP_DURATION_S = 0.5  # s that one beep start sounds for on the simulated robot
 
 
 class BeepArbiter:

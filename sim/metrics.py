@@ -95,17 +95,18 @@ def aggregate(records: list[EpisodeRecord]) -> dict:
     }
 
 
-def format_table(rows: list[tuple[str, str, dict]]) -> str:
-    """Table II style text: one row per (scenario, method label, aggregate)."""
-    head = ("Scenario", "Method", "Episodes", "Success", "PedColl", "ObsColl", "Timeout", "Beep")
-    head += ("MeanTime",)
+def format_table(rows: list[tuple[str, str, str, dict]]) -> str:
+    """Table II style text: one row per (scenario, planner, method label, aggregate)."""
+    head = ("Scenario", "Planner", "Method", "Episodes", "Success", "PedColl", "ObsColl")
+    head += ("Timeout", "Beep", "MeanTime")
     lines = [head]
-    for scenario, method, agg in rows:
+    for scenario, planner, method, agg in rows:
         mean = "-" if agg["mean_time"] is None else f"{agg['mean_time']:.2f}s"
-        beep = "-" if method == "Base" else f"{agg['beep']:.3f}"
+        beep = f"{agg['beep']:.3f}"
         lines.append(
             (
                 scenario,
+                planner,
                 method,
                 str(agg["episodes"]),
                 *(f"{agg[k]:.3f}" for k in ("success", "ped_collision", "obs_collision")),

@@ -162,7 +162,7 @@ def render_png(trace: EpisodeTrace, path: str | os.PathLike, scale: float = 60.0
     ok, data = cv2.imencode(".png", draw_episode(trace, scale))
     if not ok:
         raise ValueError(f"could not encode a PNG for {path}")
-    _write_atomic(Path(path), data.tobytes())
+    write_atomic(Path(path), data.tobytes())
 
 
 def render_animation(trace: EpisodeTrace, path: str | os.PathLike, scale: float = 40.0) -> None:
@@ -194,7 +194,8 @@ def render_animation(trace: EpisodeTrace, path: str | os.PathLike, scale: float 
         tmp.unlink(missing_ok=True)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write `data` through a temporary file, so a failed write leaves nothing behind."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         tmp.write_bytes(data)

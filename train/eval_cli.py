@@ -1,16 +1,21 @@
 """`sli-eval`: evaluate a planner and an interaction policy in the simulator (paper Table II).
 
-    sli-eval --planner expert --interaction fd:1.0 --scenario circular --episodes 500 --seed 0 \\
+    sli-eval --interaction fd:1.0 --scenario circular --episodes 500 --seed 0 \\
              [--json out.json] [--render out.png] [--animate out.gif] [--workers N]
-    sli-eval [--model M.onnx] --interaction sli ...   (a learned model; default: the bundled one)
-    sli-eval [--model M.onnx] --table --episodes 500 --seed 0 --workers 2   (paper Table II)
+    sli-eval [--model M.onnx] --interaction sli ...   (default model: the bundled one)
+    sli-eval --planner expert --interaction fd:1.0 ...   (the privileged expert drives)
+    sli-eval [--model M.onnx] --table --episodes 500 --seed 0 --workers 2 [--plot frontier.png]
 
-A learned model runs through the runtime's observation builder and onnxruntime policy. The
-planner is the expert unless --planner model, --model, --interaction sli or --table ask for a
-model.
+The planner is the learned model (through the runtime's observation builder and onnxruntime
+policy) for every interaction unless --planner expert is given. Beeps are decided as on the
+robot: the runtime's beep arbiter (--beep-threshold, --beep-hysteresis, --beep-interval as in
+`sli-runtime`) and beeps that sound for --beep-duration.
 
-Prints a Table II style table; `--json` writes {"aggregate": ..., "episodes": [...], "config":
-...}. Bad arguments, parameters or trajectory files: one line on stderr and exit status 2.
+Prints a Table II style table naming the planner; `--json` writes {"aggregate": ...,
+"episodes": [...], "config": ...}. `--table` evaluates Base, FD(d) for d = 0.5 .. 1.0,
+FDV(1.0, v) for v = 0.3, 0.5, 0.7, SLI and the expert (Base) on both scenarios, and draws
+success against beep rate (`--plot`, default frontier.png). Bad arguments, parameters or
+trajectory files: one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -23,18 +28,31 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S
 from sli.runtime.interaction import parse_interaction
 from sli.sim.metrics import aggregate, format_table
 from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
-from sli.train.evaluate import ExpertPolicy, evaluate, results_json, trace_episode, write_json
+from sli.train.evaluate import (
+    BeepSettings,
+    ExpertPolicy,
+    evaluate,
+    results_json,
+    trace_episode,
+    write_json,
+)
+from sli.train.frontier import write_frontier
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
+from sli.train.progress import Progress, log
 
 PLANNERS = ("expert", "model")
-# Paper Table II: the methods, in its order, for both scenarios.
-TABLE_INTERACTIONS = ("none", "fd:1.0", "fdv:1.0,0.3", "fdv:1.0,0.5", "fdv:1.0,0.7", "sli")
+# The paper's Table II methods, the FD(d) sweep around its FD(1.0), and the privileged expert.
+FD_SWEEP = ("fd:0.5", "fd:0.6", "fd:0.7", "fd:0.8", "fd:0.9", "fd:1.0")
+FDV_SWEEP = ("fdv:1.0,0.3", "fdv:1.0,0.5", "fdv:1.0,0.7")
+TABLE_INTERACTIONS = ("none", *FD_SWEEP, *FDV_SWEEP, "sli")
 TABLE_SCENARIOS = ("random", "circular")
+EXPERT_ROW = "Expert"  # the expert planner without beeps, next to the model's rows
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,8 +66,8 @@ class UsageError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sli-eval", description=__doc__.split("\n")[0])
-    p.add_argument("--planner", choices=PLANNERS, help="expert or model (see above)")
-    p.add_argument("--model", help=f"ONNX model for --planner model (default {DEFAULT_MODEL})")
+    p.add_argument("--planner", choices=PLANNERS, default="model", help="default: model")
+    p.add_argument("--model", help=f"ONNX model of the planner (default {DEFAULT_MODEL})")
     p.add_argument("--interaction", default="none", help="none, sli, sli:D, fd:D or fdv:D,V")
     p.add_argument("--table", action="store_true", help="Table II: every method on both scenarios")
     p.add_argument("--scenario", choices=SCENARIOS, default="random")
@@ -57,7 +75,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--beep-threshold", type=float, default=0.5, help="default 0.5")
+    p.add_argument("--beep-hysteresis", type=float, default=0.1, help="default 0.1")
+    p.add_argument(
+        "--beep-interval",
+        type=float,
+        default=DEFAULT_INTERVAL_S,
+        metavar="S",
+        help="default %(default)s s",
+    )
+    p.add_argument(
+        "--beep-duration",
+        type=float,
+        default=BEEP_DURATION_S,
+        metavar="S",
+        help="default %(default)s s",
+    )
     p.add_argument("--json", help="write the aggregate and per-episode records here")
+    p.add_argument(
+        "--plot", help="--table: PNG of success against beep rate (default frontier.png)"
+    )
     p.add_argument("--render", help="PNG of one episode (Fig. 4 style)")
     p.add_argument("--animate", help="GIF or MP4 animation of one episode")
     p.add_argument("--render-episode", type=int, default=0, help="which episode to draw")
@@ -93,15 +130,22 @@ def _prepare(args: argparse.Namespace):
     if not 0 <= args.render_episode < args.episodes:
         raise UsageError("--render-episode must name one of the evaluated episodes")
     interaction = parse_interaction(args.interaction)
-    if args.planner is None:
-        wants_model = args.model is not None or args.table or interaction.kind == "sli"
-        args.planner = "model" if wants_model else "expert"
     if args.planner == "expert" and args.model is not None:
         raise UsageError("--model needs --planner model")
-    if args.planner == "expert" and interaction.kind == "sli":
+    if args.planner == "expert" and interaction.kind == "sli" and not args.table:
         raise UsageError("--interaction sli needs a learned model; the expert planner has none")
     if args.table and (args.render or args.animate):
         raise UsageError("--render/--animate draw one evaluation, not a --table")
+    if args.plot is not None and not args.table:
+        raise UsageError("--plot draws a --table")
+    if args.table and args.plot is None:
+        args.plot = "frontier.png"
+    try:
+        beep = BeepSettings(
+            args.beep_threshold, args.beep_hysteresis, args.beep_interval, args.beep_duration
+        )
+    except ValueError as exc:
+        raise UsageError(f"--beep-*: {exc}") from None
     if args.planner == "model":
         from sli.runtime.policy import Policy, PolicyError
 
@@ -119,93 +163,121 @@ def _prepare(args: argparse.Namespace):
     _check_output(args.json, (), "--json")
     _check_output(args.render, (".png",), "--render")
     _check_output(args.animate, ANIMATION_SUFFIXES, "--animate")
+    _check_output(args.plot, (".png",), "--plot")
     make_world(args.scenario, args.seed, params)  # a layout or file problem shows up here
-    return interaction, params
+    return interaction, params, beep
 
 
-def _planner_factory(args: argparse.Namespace):
-    return ModelPlannerFactory(args.model) if args.planner == "model" else ExpertPolicy
+def _planner_factory(planner: str, model: str | None):
+    return ModelPlannerFactory(model) if planner == "model" else ExpertPolicy
 
 
-def run_table(args: argparse.Namespace, params: SimParams) -> None:
-    """Every Table II method on both scenarios with the same seeds."""
+def _planner_name(planner: str, model: str | None) -> str:
+    return f"model {model}" if planner == "model" else "expert"
+
+
+def _replay_mode(scenario: str, params: SimParams) -> str | None:
+    return params.replay_mode if scenario == "replay" else None
+
+
+def _config(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -> dict:
+    return {
+        "planner": args.planner,
+        "model": args.model,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "workers": args.workers,
+        "beep": asdict(beep),
+        "params": {k: _json_value(v) for k, v in asdict(params).items()},
+    }
+
+
+def _records(args, scenario, params, planner, interaction, beep, name: str) -> list:
+    bar = Progress(name, args.episodes)
+    records = []
+    factory = _planner_factory(planner, args.model if planner == "model" else None)
+    for record in evaluate(
+        scenario, args.episodes, args.seed, params, factory, interaction, args.workers, beep
+    ):
+        records.append(record)
+        bar.update(len(records))
+    return records
+
+
+def _table_methods(planner: str) -> list[tuple[str, str, str]]:
+    """(planner, interaction, method label) of every row of one scenario."""
+    rows = [
+        (planner, text, parse_interaction(text).label())
+        for text in TABLE_INTERACTIONS
+        if planner == "model" or text != "sli"
+    ]
+    if planner == "model":
+        rows.append(("expert", "none", EXPERT_ROW))
+    return rows
+
+
+def run_table(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -> None:
+    """Every method on both scenarios with the same seeds."""
     rows, runs = [], []
     start = time.monotonic()
-    for scenario in TABLE_SCENARIOS:
-        for text in TABLE_INTERACTIONS:
-            interaction = parse_interaction(text)
-            if interaction.kind == "sli" and args.planner != "model":
-                continue
-            records = list(
-                evaluate(
-                    scenario,
-                    args.episodes,
-                    args.seed,
-                    params,
-                    _planner_factory(args),
-                    interaction,
-                    workers=args.workers,
-                )
-            )
-            agg = aggregate(records)
-            rows.append((scenario, interaction.label(), agg))
-            runs.append({"scenario": scenario, "interaction": text, "aggregate": agg})
-            print(f"{scenario} {interaction.label()}: done", file=sys.stderr, flush=True)
+    methods = [(s, *m) for s in TABLE_SCENARIOS for m in _table_methods(args.planner)]
+    log(f"sli-eval --table: {len(methods)} methods x {args.episodes} episodes, planner "
+        f"{_planner_name(args.planner, args.model)}")  # fmt: skip
+    for k, (scenario, planner, text, method) in enumerate(methods, start=1):
+        interaction = parse_interaction(text)
+        name = f"[{k}/{len(methods)}] {scenario} {method}"
+        records = _records(args, scenario, params, planner, interaction, beep, name)
+        agg = aggregate(records)
+        rows.append((scenario, planner, method, agg))
+        runs.append(
+            {
+                "scenario": scenario,
+                "planner": planner,
+                "method": method,
+                "interaction": text,
+                "aggregate": agg,
+            }
+        )
     print(format_table(rows))
     elapsed = time.monotonic() - start
+    print(f"planner: {_planner_name(args.planner, args.model)}")
     print(
         f"{len(rows)} x {args.episodes} episodes in {elapsed:.1f} s with {args.workers} worker(s)"
     )
+    write_frontier(runs, args.plot)
+    print(f"frontier: {args.plot}")
     if args.json:
-        config = {
-            "planner": args.planner,
-            "model": args.model,
-            "episodes": args.episodes,
-            "seed": args.seed,
-            "workers": args.workers,
-            "params": {k: _json_value(v) for k, v in asdict(params).items()},
-        }
-        write_json(args.json, {"table": runs, "config": config})
+        write_json(args.json, {"table": runs, "config": _config(args, params, beep)})
 
 
 def run(args: argparse.Namespace) -> None:
-    interaction, params = _prepare(args)
+    interaction, params, beep = _prepare(args)
     if args.table:
-        run_table(args, params)
+        run_table(args, params, beep)
         return
     start = time.monotonic()
-    records = list(
-        evaluate(
-            args.scenario,
-            args.episodes,
-            args.seed,
-            params,
-            _planner_factory(args),
-            interaction,
-            workers=args.workers,
-        )
-    )
+    name = f"{args.scenario} {interaction.label()}"
+    records = _records(args, args.scenario, params, args.planner, interaction, beep, name)
     elapsed = time.monotonic() - start
     agg = aggregate(records)
-    print(format_table([(args.scenario, interaction.label(), agg)]))
+    print(format_table([(args.scenario, args.planner, interaction.label(), agg)]))
+    print(f"planner: {_planner_name(args.planner, args.model)}")
+    mode = _replay_mode(args.scenario, params)
+    if mode is not None:
+        print(f"replay: {mode} ({params.replay_trajectories})")
     print(f"{args.episodes} episodes in {elapsed:.1f} s with {args.workers} worker(s)")
     if args.json:
-        config = {
-            "planner": args.planner,
-            "model": args.model,
+        config = _config(args, params, beep) | {
             "interaction": args.interaction,
             "method": interaction.label(),
             "scenario": args.scenario,
-            "episodes": args.episodes,
-            "seed": args.seed,
-            "workers": args.workers,
-            "params": {k: _json_value(v) for k, v in asdict(params).items()},
+            "replay_mode": mode,
         }
         write_json(args.json, results_json(records, config))
     if args.render or args.animate:
         seed = args.seed + args.render_episode
-        planner = _planner_factory(args)()
-        _, trace = trace_episode(args.scenario, seed, params, planner, interaction)
+        planner = _planner_factory(args.planner, args.model)()
+        _, trace = trace_episode(args.scenario, seed, params, planner, interaction, beep)
         if args.render:
             render_png(trace, args.render)
         if args.animate:

@@ -1,9 +1,12 @@
 """Run and evaluate episodes in the simulator: the engine of `sli-eval`, reusable for training.
 
 A planner is any callable `(world) -> (v, ω, beep_prob | None)`: the privileged expert returns no
-beep probability; a learned model returns its beep head's output, which the `sli` interaction
-thresholds. The interaction decides each step whether the robot beeps: `none`, the FD/FDV rules
-of `sli.runtime.interaction` on the simulated tracker's report, or `sli`.
+beep probability; a learned model returns its beep head's output. Whether the robot beeps is
+decided as on the robot: the runtime's `BeepArbiter` (threshold with hysteresis for `sli`, the
+FD/FDV rules of `sli.runtime.interaction` on the simulated tracker's report, a minimum interval
+between beep starts) on the world's clock, and each beep start sounds for `duration_s`, as the
+simulated robot of `sli-runtime --robot sim` plays it. A control step counts as beeping when the
+robot sounds at its start, which is when the pedestrians decide how to move.
 
 Episode i of an evaluation uses seed `base_seed + i`, and each episode depends on its seed only,
 so results do not depend on the number of worker processes.
@@ -14,10 +17,13 @@ This module must not import torch: the expert path of `sli-eval` runs without it
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
+from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S, BeepArbiter
 from sli.runtime.interaction import Interaction, parse_interaction
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.metrics import EpisodeMeter, EpisodeRecord, aggregate
@@ -28,7 +34,7 @@ from sli.sim.world import World
 from sli.train.processes import worker_context
 
 Planner = Callable[[World], tuple[float, float, float | None]]
-BEEP_THRESHOLD = 0.5  # the sli interaction beeps when the model's probability reaches this
+BEEP_THRESHOLD = 0.5  # the collection's sli rule beeps when the model's probability reaches this
 
 
 class ExpertPolicy:
@@ -42,8 +48,48 @@ class ExpertPolicy:
         return v, omega, None
 
 
+@dataclass(frozen=True)
+class BeepSettings:
+    """The robot's beep path: `sli-runtime`'s --beep-threshold, --beep-hysteresis and
+    --beep-interval, and how long one beep sounds."""
+
+    threshold: float = 0.5
+    hysteresis: float = 0.1
+    interval_s: float = DEFAULT_INTERVAL_S
+    duration_s: float = BEEP_DURATION_S
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(x) for x in (self.interval_s, self.duration_s)):
+            raise ValueError("beep interval and duration must be finite")
+        if not self.duration_s > 0:
+            raise ValueError(f"beep duration must be > 0 s, got {self.duration_s:g}")
+        BeepArbiter(self.threshold, self.hysteresis, self.interval_s)  # its own checks
+
+
+class SimBeeper:
+    """The robot's beep decision for one episode in the simulator."""
+
+    def __init__(self, interaction: Interaction, settings: BeepSettings | None = None):
+        s = settings or BeepSettings()
+        self.arbiter = BeepArbiter(s.threshold, s.hysteresis, s.interval_s, interaction)
+        self.duration_s = s.duration_s
+
+    def step(self, world: World, beep_prob: float | None) -> bool:
+        """Decide at the start of a control step; True when the robot sounds during it."""
+        interaction = self.arbiter.interaction
+        if interaction.kind == "sli" and beep_prob is None:
+            raise ValueError("the sli interaction needs a planner that outputs a beep probability")
+        if interaction.kind != "none":
+            _, _, positions, velocities = world.tracks()
+            now_ns = round(world.time * 1e9)
+            rel_pos = positions - world.odom[:2]
+            if self.arbiter.update(now_ns, beep_prob or 0.0, rel_pos, velocities):
+                world.start_beep(self.duration_s)
+        return world.beeping
+
+
 def decide_beep(interaction: Interaction, world: World, beep_prob: float | None) -> bool:
-    """Whether the robot beeps this step under `interaction`."""
+    """Data collection's per-step rule: whether the robot beeps during this step."""
     if interaction.kind == "none":
         return False
     if interaction.kind == "sli":
@@ -63,18 +109,20 @@ def run_world(
     planner: Planner,
     interaction: Interaction | str,
     trace: EpisodeTrace | None = None,
+    beep: BeepSettings | None = None,
 ) -> EpisodeRecord:
     """Drive `world` with `planner` until its episode ends; optionally record a trace."""
     if isinstance(interaction, str):
         interaction = parse_interaction(interaction)
+    beeper = SimBeeper(interaction, beep)
     meter = EpisodeMeter(world)
     while not world.done:
         v, omega, beep_prob = planner(world)
-        beep = decide_beep(interaction, world, beep_prob)
-        world.step(v, omega, beep)
-        meter.after_step(world, beep)
+        beeping = beeper.step(world, beep_prob)
+        world.step(v, omega)
+        meter.after_step(world, beeping)
         if trace is not None:
-            trace.record(world, beep)
+            trace.record(world, beeping)
     return meter.record(world)
 
 
@@ -84,9 +132,10 @@ def run_episode(
     params: SimParams,
     planner: Planner,
     interaction: Interaction | str,
+    beep: BeepSettings | None = None,
 ) -> EpisodeRecord:
     """One full episode of `scenario_name` with `seed`."""
-    return run_world(make_world(scenario_name, seed, params), planner, interaction)
+    return run_world(make_world(scenario_name, seed, params), planner, interaction, beep=beep)
 
 
 def trace_episode(
@@ -95,11 +144,12 @@ def trace_episode(
     params: SimParams,
     planner: Planner,
     interaction: Interaction | str,
+    beep: BeepSettings | None = None,
 ) -> tuple[EpisodeRecord, EpisodeTrace]:
     """Like `run_episode`, also returning the step-by-step trace for rendering."""
     world = make_world(scenario_name, seed, params)
     trace = EpisodeTrace.start(world)
-    return run_world(world, planner, interaction, trace), trace
+    return run_world(world, planner, interaction, trace, beep), trace
 
 
 # ----- many episodes, optionally in worker processes -----
@@ -107,13 +157,15 @@ def trace_episode(
 _worker: dict = {}
 
 
-def _init_worker(scenario: str, params: SimParams, make_planner, interaction) -> None:
-    _worker.update(scenario=scenario, params=params, planner=make_planner(), inter=interaction)
+def _init_worker(scenario: str, params: SimParams, make_planner, interaction, beep) -> None:
+    _worker.update(
+        scenario=scenario, params=params, planner=make_planner(), inter=interaction, beep=beep
+    )
 
 
 def _run_seed(seed: int) -> EpisodeRecord:
     w = _worker
-    return run_episode(w["scenario"], seed, w["params"], w["planner"], w["inter"])
+    return run_episode(w["scenario"], seed, w["params"], w["planner"], w["inter"], w["beep"])
 
 
 def evaluate(
@@ -124,13 +176,14 @@ def evaluate(
     make_planner: Callable[[], Planner],
     interaction: Interaction | str,
     workers: int = 1,
+    beep: BeepSettings | None = None,
 ) -> Iterator[EpisodeRecord]:
     """Records of episodes `base_seed + i`, i < `episodes`, in order. `make_planner` builds one
     planner per process (it must be picklable for `workers` > 1)."""
     if isinstance(interaction, str):
         interaction = parse_interaction(interaction)
     seeds = range(base_seed, base_seed + episodes)
-    init = (scenario_name, params, make_planner, interaction)
+    init = (scenario_name, params, make_planner, interaction, beep or BeepSettings())
     if workers <= 1:
         _init_worker(*init)
         yield from map(_run_seed, seeds)

@@ -73,10 +73,12 @@ def test_aggregate_of_known_records_and_table():
     assert agg["success"] == 0.5 and agg["ped_collision"] == 0.25 and agg["timeout"] == 0.25
     assert agg["beep"] == pytest.approx(40 / 530)
     assert agg["mean_time"] == pytest.approx(15.0)
-    table = format_table([("random", "FD(1)", agg), ("random", "Base", aggregate(records[3:]))])
+    base = aggregate(records[3:])
+    table = format_table([("random", "model", "FD(1)", agg), ("random", "expert", "Base", base)])
     lines = table.splitlines()
     assert lines[0].split() == [
         "Scenario",
+        "Planner",
         "Method",
         "Episodes",
         "Success",
@@ -87,8 +89,8 @@ def test_aggregate_of_known_records_and_table():
         "MeanTime",
     ]
     rates = ["0.500", "0.250", "0.000", "0.250", "0.075"]
-    assert lines[2].split() == ["random", "FD(1)", "4", *rates, "15.00s"]
-    assert lines[3].split()[-2:] == ["-", "-"]  # Base has no beep rate; no success, no time
+    assert lines[2].split() == ["random", "model", "FD(1)", "4", *rates, "15.00s"]
+    assert lines[3].split()[-2:] == ["0.000", "-"]  # Base never beeps; no success, no time
     with pytest.raises(ValueError):
         aggregate([])
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -11,7 +12,9 @@ from sli.sim.metrics import EpisodeRecord
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 from sli.train.evaluate import (
+    BeepSettings,
     ExpertPolicy,
+    SimBeeper,
     decide_beep,
     evaluate,
     results_json,
@@ -111,3 +114,55 @@ def test_beeping_makes_pedestrians_give_way():
     assert outcomes["none"].beep_steps == 0
     assert outcomes["fd:1.0"].time < outcomes["none"].time or outcomes["none"].outcome != "success"
     assert np.isfinite(outcomes["none"].path_length)
+
+
+class ScriptedBeepPlanner:
+    """Stands still and reports the next beep probability of `probs` (then 0) each step."""
+
+    def __init__(self, probs):
+        self.probs = list(probs)
+
+    def __call__(self, world):
+        return 0.0, 0.0, self.probs.pop(0) if self.probs else 0.0
+
+
+def _beeping_steps(probs, steps=20, **settings):
+    world = custom_world(
+        (0.0, 0.0, 0.0),
+        (9.0, 0.0),
+        ped_pos=[(3.0, 3.0)],
+        params=dataclasses.replace(SHORT, max_steps=steps),
+    )
+    beeper = SimBeeper(parse_interaction("sli"), BeepSettings(**settings))
+    planner = ScriptedBeepPlanner(probs)
+    sounding = []
+    while not world.done:
+        _, _, prob = planner(world)
+        sounding.append(beeper.step(world, prob))
+        world.step(0.0, 0.0)
+    return sounding
+
+
+def test_one_request_sounds_for_the_beep_duration():
+    assert _beeping_steps([0.7]) == [True] * 5 + [False] * 15
+    assert _beeping_steps([0.7], duration_s=0.2) == [True] * 2 + [False] * 18
+
+
+def test_a_sustained_request_beeps_without_gaps_and_the_interval_spaces_them():
+    assert all(_beeping_steps([0.7] * 20))
+    # 1 s between beep starts and 0.5 s beeps: half of the time silent.
+    assert _beeping_steps([0.7] * 20, interval_s=1.0) == ([True] * 5 + [False] * 5) * 2
+
+
+def test_hysteresis_keeps_a_hovering_probability_beeping():
+    # 0.45 is under the threshold but above threshold − hysteresis: the request stays on.
+    assert all(_beeping_steps([0.7] + [0.45] * 19))
+    assert not any(_beeping_steps([0.45] * 20))
+    # Without hysteresis, the request ends with the first step under the threshold.
+    assert _beeping_steps([0.7] + [0.45] * 19, hysteresis=0.0)[5:] == [False] * 15
+
+
+def test_bad_beep_settings_are_refused():
+    for bad in ({"duration_s": 0.0}, {"interval_s": math.nan}, {"threshold": 0.05}):
+        with pytest.raises(ValueError):
+            BeepSettings(**bad)

@@ -29,7 +29,8 @@ def test_end_to_end_table_json_and_workers(tmp_path):
     first = sli_eval(*args, "--json", str(one), "--workers", "1")
     assert first.returncode == 0, first.stderr
     header = first.stdout.splitlines()[0].split()
-    assert header[:4] == ["Scenario", "Method", "Episodes", "Success"]
+    assert header[:5] == ["Scenario", "Planner", "Method", "Episodes", "Success"]
+    assert "planner: expert" in first.stdout
     assert "circular" in first.stdout and "FD(1)" in first.stdout
     second = sli_eval(*args, "--json", str(two), "--workers", "2")
     assert second.returncode == 0, second.stderr
@@ -82,8 +83,29 @@ def test_replay_scenario_on_real_trajectories(real_data, tmp_path):
         *FAST,
     )
     assert out.returncode == 0, out.stderr
+    assert f"replay: reactive ({path})" in out.stdout
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["config"]["params"]["replay_trajectories"] == str(path)
+    assert doc["config"]["replay_mode"] == "reactive" and doc["config"]["planner"] == "model"
+
+
+def test_reactive_replay_lets_a_beep_change_real_crowd_episodes(real_data, tmp_path):
+    """In exact replay nobody reacts, so beeping changes nothing; in reactive replay it does."""
+    path = real_data / "pedestrians" / "biwi_eth.txt"
+    episodes = {}
+    for mode in ("exact", "reactive"):
+        for rule in ("none", "fd:1.0"):
+            out = tmp_path / f"{mode}-{rule}.json"
+            result = sli_eval(
+                "--planner", "expert", "--scenario", "replay", "--trajectories", str(path),
+                "--interaction", rule, "--episodes", "6", "--json", str(out),
+                "--set", f"replay_mode={mode}", "--set", "max_steps=80",
+            )  # fmt: skip
+            assert result.returncode == 0, result.stderr
+            records = json.loads(out.read_text())["episodes"]
+            episodes[mode, rule] = [(r["outcome"], r["min_ped_distance"]) for r in records]
+    assert episodes["exact", "none"] == episodes["exact", "fd:1.0"]
+    assert episodes["reactive", "none"] != episodes["reactive", "fd:1.0"]
 
 
 @pytest.mark.parametrize(
@@ -102,6 +124,11 @@ def test_replay_scenario_on_real_trajectories(real_data, tmp_path):
         (["--render", "out.jpg"], "must end in .png"),
         (["--json", "no/such/dir/out.json"], "does not exist"),
         (["--workers", "0"], "--workers must be at least 1"),
+        (["--beep-duration", "0"], "beep duration must be > 0"),
+        (["--beep-interval", "nan"], "must be finite"),
+        (["--beep-threshold", "0.05"], "hysteresis"),
+        (["--plot", "f.png"], "--plot draws a --table"),
+        (["--table", "--plot", "f.jpg"], "must end in .png"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
@@ -122,15 +149,21 @@ def test_bad_trajectory_file_contents(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("780 1 8.46\n")
     out = sli_eval("--scenario", "replay", "--trajectories", str(bad), "--episodes", "1")
-    assert out.returncode == 2 and "expected 4 columns" in out.stderr
+    assert out.returncode == 2 and f"{bad}, line 1: expected 4 columns" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+    bad.write_text("780 1 8.46 1.0\n790 1 8.46 inf\n")
+    out = sli_eval("--scenario", "replay", "--trajectories", str(bad), "--episodes", "1")
+    assert out.returncode == 2 and f"{bad}, line 2: non-finite" in out.stderr
+    bad.write_text("780 1 8.46 1.0\n790 1 8.5 1.0\n")
+    out = sli_eval("--scenario", "replay", "--trajectories", str(bad), "--episodes", "1")
+    assert out.returncode == 2 and f"{bad}, line 2 (its last)" in out.stderr
 
 
 def test_expert_path_does_not_import_torch():
     code = (
         "import sys\n"
         "from sli.train.eval_cli import main\n"
-        "assert main(['--episodes', '1', '--set', 'max_steps=10']) == 0\n"
+        "assert main(['--planner', 'expert', '--episodes', '1', '--set', 'max_steps=10']) == 0\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import cv2
+
 from sli.train.eval_cli import main
 
 
@@ -19,15 +21,22 @@ def test_sli_with_the_bundled_model_writes_json(tmp_path, capsys):
 
 
 def test_table_layout(tmp_path, capsys):
-    out = tmp_path / "t.json"
-    assert main(["--table", "--episodes", "1", "--workers", "1", "--json", str(out)]) == 0
+    out, plot = tmp_path / "t.json", tmp_path / "frontier.png"
+    argv = ["--table", "--episodes", "1", "--workers", "1", "--json", str(out), "--plot", str(plot)]
+    assert main([*argv, "--set", "max_steps=20"]) == 0
     text = capsys.readouterr().out
-    methods = ["Base", "FD(1)", "FDV(1, 0.3)", "FDV(1, 0.5)", "FDV(1, 0.7)", "SLI"]
+    methods = ["Base", "FD(0.5)", "FD(0.6)", "FD(0.7)", "FD(0.8)", "FD(0.9)", "FD(1)"]
+    methods += ["FDV(1, 0.3)", "FDV(1, 0.5)", "FDV(1, 0.7)", "SLI", "Expert"]
     lines = [line for line in text.splitlines() if line.startswith(("random", "circular"))]
-    assert [line.split()[0] for line in lines] == ["random"] * 6 + ["circular"] * 6
+    assert [line.split()[0] for line in lines] == ["random"] * 12 + ["circular"] * 12
     for line, method in zip(lines, methods * 2, strict=True):
-        assert method in line
-    assert len(json.loads(out.read_text())["table"]) == 12
+        planner = "expert" if method == "Expert" else "model"
+        assert line.split()[1] == planner and f" {method} " in line
+    rows = json.loads(out.read_text())["table"]
+    assert [r["method"] for r in rows] == methods * 2
+    assert {r["planner"] for r in rows} == {"model", "expert"}
+    image = cv2.imread(str(plot))
+    assert image is not None and image.shape[1] > image.shape[0]  # one panel per scenario
 
 
 def test_bad_model_and_bad_combinations_exit_2(tmp_path, capsys):
