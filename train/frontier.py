@@ -16,6 +16,7 @@ _W, _H = 560, 420  # one panel, px
 _LEFT, _RIGHT, _TOP, _BOTTOM = 70, 20, 40, 60
 _WHITE, _BLACK, _GRID = (255, 255, 255), (0, 0, 0), (225, 225, 225)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
+_BEEP_AXES = (0.1, 0.2, 0.25, 0.5, 1.0)  # beep-rate axis ends: labels every fifth are round
 # BGR colour and marker of each method family.
 _STYLE = {
     "Base": ((110, 110, 110), cv2.MARKER_SQUARE),
@@ -92,8 +93,8 @@ def write_frontier(rows: list[dict], path: str | os.PathLike) -> None:
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     if not scenarios:
         raise ValueError("no evaluated methods to draw")
-    beep_max = max(0.05, max(r["aggregate"]["beep"] for r in rows) * 1.15)
-    beep_max = float(np.ceil(beep_max * 20) / 20)
+    highest = max(r["aggregate"]["beep"] for r in rows) * 1.1
+    beep_max = next((m for m in _BEEP_AXES if m >= highest), 1.0)
     panels = []
     for scenario in scenarios:
         points = [
