@@ -1,7 +1,9 @@
 """Vectorised simulator environments for PPO, stepped in worker processes.
 
 Each environment is a scenario world rendered through `SimObserver`; the learner sends one
-(v, ω, beep) per environment and receives the next observations, rewards and episode ends.
+(v, ω, beep probability) per environment and receives the next observations, rewards and
+episode ends. Whether the robot beeps is decided as on the robot (`SimBeeper`: the runtime's
+beep arbiter, each beep sounding for its duration).
 Finished episodes restart at once with the environment's next seed, so every step returns an
 observation to act on. Environments are split over `workers` processes (one per core).
 
@@ -21,6 +23,7 @@ from sli.runtime.interaction import SLI_REACH, Interaction
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
+from sli.train.evaluate import BeepSettings, SimBeeper
 from sli.train.processes import worker_context
 from sli.train.simobs import SimObserver
 
@@ -44,6 +47,7 @@ class EnvConfig:
     # First seed PPO may not reach: the pipeline's oracle label episodes start there.
     seed_end: int = 1_900_000
     sli_reach: float = SLI_REACH  # m: the SLI's beep counts only with somebody this close
+    beep: BeepSettings = field(default_factory=BeepSettings)
     # Every k-th environment never beeps (0: none): there the planner must dodge on its own.
     silent_every: int = 4
 
@@ -59,8 +63,8 @@ class Env:
         self.config, self.index, self.stride = config, index, stride
         self.episode = start
         self.observer = SimObserver()
-        self.sli = Interaction("sli", distance=config.sli_reach)
-        self.silent = config.silent_every > 0 and index % config.silent_every == 0
+        silent = config.silent_every > 0 and index % config.silent_every == 0
+        self.interaction = Interaction("none") if silent else Interaction("sli", config.sli_reach)
         self._reset()
 
     def _reset(self) -> None:
@@ -70,6 +74,7 @@ class Env:
         if seed >= c.seed_end:  # past the range, the episodes would repeat another stage's worlds
             raise RuntimeError(f"PPO used up its episode seeds {c.seed_base}..{c.seed_end - 1}")
         self.world = make_world(scenario, seed, c.params)
+        self.beeper = SimBeeper(self.interaction, c.beep)
         self.goal_distance = self._goal_distance()
         self.episode_return = 0.0
         self.beeps = 0
@@ -82,14 +87,11 @@ class Env:
         o = self.observer.observe(self.world)
         return o.sensor_map[0].copy(), o.ped_map[0].copy(), o.goal[0].copy()
 
-    def step(self, v: float, omega: float, beep: bool) -> tuple[float, dict | None]:
+    def step(self, v: float, omega: float, beep_prob: float) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
         w, r = self.world, self.config.reward
-        beep = beep and not self.silent
-        if beep:  # as on the robot (`sli.runtime.interaction`)
-            _, _, positions, _ = w.tracks()
-            beep = self.sli.sli_may_beep(positions - w.odom[:2])
-        w.step(v, omega, beep)
+        beep = self.beeper.step(w, beep_prob)
+        w.step(v, omega)
         distance = self._goal_distance()
         reward = r.step + r.progress * (self.goal_distance - distance)
         self.goal_distance = distance
@@ -135,10 +137,10 @@ def _worker(conn, config: EnvConfig, indices: list[int], stride: int, starts: li
         if message[0] == "observe":
             conn.send(_batch(envs))
             continue
-        _, actions, beeps = message
+        _, actions, beep_probs = message
         results = [
-            e.step(float(a[0]), float(a[1]), bool(b))
-            for e, a, b in zip(envs, actions, beeps, strict=True)
+            e.step(float(a[0]), float(a[1]), float(b))
+            for e, a, b in zip(envs, actions, beep_probs, strict=True)
         ]
         rewards = np.array([r for r, _ in results], np.float32)
         infos = [info for _, info in results]
@@ -177,12 +179,12 @@ class VecEnv:
             c.send(("observe",))
         return self._merge([c.recv() for c in self._conns])
 
-    def step(self, actions: np.ndarray, beeps: np.ndarray):
+    def step(self, actions: np.ndarray, beep_probs: np.ndarray):
         """(observations, rewards [n], infos [n] (dict for a finished episode, else None))."""
         if self._local is not None:
             results = [
-                e.step(float(a[0]), float(a[1]), bool(b))
-                for e, a, b in zip(self._local, actions, beeps, strict=True)
+                e.step(float(a[0]), float(a[1]), float(b))
+                for e, a, b in zip(self._local, actions, beep_probs, strict=True)
             ]
             self.episodes = [e.episode for e in self._local]
             return (
@@ -191,7 +193,7 @@ class VecEnv:
                 [i for _, i in results],
             )
         for c, g in zip(self._conns, self.groups, strict=True):
-            c.send(("step", actions[g], beeps[g]))
+            c.send(("step", actions[g], beep_probs[g]))
         replies = [c.recv() for c in self._conns]
         obs = self._merge([r[0] for r in replies])
         rewards = np.zeros(self.n, np.float32)

@@ -67,7 +67,6 @@ class PPOConfig:
     reward_scale: float = 0.01
     value_warmup: int = 5  # iterations that train the critic only
     init_std: tuple[float, float] = (0.08, 0.2)  # exploration std of (v, ω) at the start
-    beep_threshold: float = 0.5
     env: EnvConfig = field(default_factory=EnvConfig)
 
     @classmethod
@@ -165,6 +164,12 @@ def train_ppo(
     }
 
 
+def _beep_rate(finished: list[dict]) -> str:
+    """Beeping steps / all steps of the episodes that ended in the iteration."""
+    steps = sum(f["steps"] for f in finished)
+    return f"{sum(f['beeps'] for f in finished) / steps:.4f}" if steps else "nan"
+
+
 def _mean_field(rows: list[dict], key: str) -> float | None:
     values = [float(r[key]) for r in rows if r[key] not in ("", "nan")]
     return float(np.mean(values)) if values else None
@@ -181,7 +186,6 @@ def _rollout(planner, interaction, envs: VecEnv, obs, config: PPOConfig, low, hi
     values = np.empty((T + 1, n), np.float32)
     rewards = np.empty((T, n), np.float32)
     dones = np.empty((T, n), np.float32)
-    beeps = np.empty((T, n), bool)
     finished = []
     for t in range(T):
         sensors[t], peds[t], goals[t] = obs
@@ -192,9 +196,8 @@ def _rollout(planner, interaction, envs: VecEnv, obs, config: PPOConfig, low, hi
         values[t] = value.numpy()
         actions[t] = a.numpy()
         executed = torch.max(torch.min(a, high), low)
-        beep = interaction.beep_probability(p, executed)[:, 0] >= config.beep_threshold
-        beeps[t] = beep.numpy()
-        obs, r, infos = envs.step(executed.numpy(), beeps[t])
+        beep_probs = interaction.beep_probability(p, executed)[:, 0].numpy()
+        obs, r, infos = envs.step(executed.numpy(), beep_probs)
         rewards[t] = r
         dones[t] = [info is not None for info in infos]
         finished.extend(info for info in infos if info is not None)
@@ -218,7 +221,6 @@ def _rollout(planner, interaction, envs: VecEnv, obs, config: PPOConfig, low, hi
         "logp": flat(logps),
         "adv": flat(advantages),
         "ret": flat(returns),
-        "beep_rate": float(beeps.mean()),
     }
     return batch, finished, obs
 
@@ -283,7 +285,7 @@ def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollou
         "ped_collision_rate": rate("ped_collision"),
         "obs_collision_rate": rate("obs_collision"),
         "timeout_rate": rate("timeout"),
-        "beep_rate": f"{batch['beep_rate']:.4f}",
+        "beep_rate": _beep_rate(finished),
         "policy_loss": f"{losses['policy_loss']:.5f}",
         "value_loss": f"{losses['value_loss']:.5f}",
         "approx_kl": f"{losses['approx_kl']:.5f}",

@@ -39,7 +39,7 @@ def success_rate(planner, episodes: int = 6) -> float:
             s, p, g = (torch.from_numpy(a[None]) for a in env.observe())
             with torch.no_grad():
                 v, w = planner.action_mean(s, p, g)[0].tolist()
-            _, info = env.step(v, w, False)
+            _, info = env.step(v, w, 0.0)
             if info is not None:
                 wins += info["outcome"] == "success"
                 break
@@ -55,13 +55,24 @@ def test_an_environment_refuses_seeds_past_its_range():
         EnvConfig(seed_base=7_000, seed_end=7_000)
 
 
-def test_an_environment_counts_the_sli_beep_only_within_its_reach():
-    env = Env(EASY_ENV, 0, 1)
-    far, near = [(1.2, 0.0)], [(0.9, 0.0)]
-    for peds, counted in ((far, 0), (near, 1)):
-        env.world = custom_world((0.0, 0.0, 0.0), (0.0, 0.0), ped_pos=peds, params=EASY)
-        _, info = env.step(0.0, 0.0, True)  # the goal under the robot: the episode ends at once
-        assert info is not None and info["beeps"] == counted
+def _beeps_of_one_step(config: EnvConfig, index: int, ped_xy: tuple[float, float]) -> int:
+    env = Env(config, index, 4)
+    env.world = custom_world((0.0, 0.0, 0.0), (0.0, 0.0), ped_pos=[ped_xy], params=EASY)
+    _, info = env.step(0.0, 0.0, 0.9)  # the goal under the robot: the episode ends at once
+    assert info is not None
+    return info["beeps"]
+
+
+def test_an_environment_beeps_as_the_robot_does():
+    far, near = (1.2, 0.0), (0.9, 0.0)
+    # Plain SLI: the model's request alone; sli:D's reach rule when configured.
+    assert _beeps_of_one_step(EASY_ENV, 1, far) == 1
+    gated = dataclasses.replace(EASY_ENV, sli_reach=1.0)
+    assert _beeps_of_one_step(gated, 1, far) == 0
+    assert _beeps_of_one_step(gated, 1, near) == 1
+    # Every fourth environment never beeps: there nobody is asked to yield.
+    assert _beeps_of_one_step(EASY_ENV, 0, near) == 0
+    assert _beeps_of_one_step(EASY_ENV, 4, near) == 0
 
 
 def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
@@ -101,13 +112,13 @@ def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
 def test_vectorised_envs_match_in_process_envs():
     config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=2))
     actions = np.tile(np.array([[0.5, 0.2]], np.float32), (4, 1))
-    beeps = np.array([True, False, False, True])
+    beep_probs = np.array([0.9, 0.0, 0.0, 0.9], np.float32)
     results = []
     for workers in (0, 2):
         envs = VecEnv(config, 4, workers)
         try:
             first = envs.observe()
-            steps = [envs.step(actions, beeps) for _ in range(3)]
+            steps = [envs.step(actions, beep_probs) for _ in range(3)]
         finally:
             envs.close()
         results.append((first, steps))
