@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     nav.add_argument(
         "--interaction",
         default="sli",
-        help="when to beep: sli (the model, while somebody is within 1 m), sli:D (within D m), "
+        help="when to beep: sli (the model), sli:D (the model, while somebody is within D m), "
         "fd:D, fdv:D,V or none (default: sli)",
     )
     nav.add_argument("--beep-threshold", type=float, default=0.5)
