@@ -20,7 +20,8 @@ def _rvo():
         import pyrvo
     except ImportError:
         raise RuntimeError(
-            "the crowd simulator needs the pyrvo package: pip install 'sli-runtime[sim]'"
+            "the crowd simulator needs the pyrvo package, a dependency of sli-runtime: "
+            "pip install pyrvo"
         ) from None
     return pyrvo
 
