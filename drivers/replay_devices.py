@@ -11,18 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan
 from sli.drivers.hokuyo.geometry import ScanGeometry
-from sli.drivers.hokuyo.parser import Reply, ReplyParser
-from sli.drivers.hokuyo.scip import ScipError
-from sli.drivers.hokuyo.timesync import (
-    RoundTrip,
-    ScanClock,
-    Unwrapper24,
-    offset_from_round_trips,
-)
+from sli.drivers.hokuyo.session import SESSION_ERROR_KINDS, ScipSession
 from sli.drivers.kobuki.codec import (
     Feedback,
     FirmwareVersion,
@@ -121,106 +112,47 @@ class KobukiReplay:
 
 
 class HokuyoReplay:
-    """SCIP 2.0 bytes → scans, as `HokuyoDevice` publishes them.
-
-    Geometry comes from the recorded PP reply, and with it the model's error-code table (a
-    UTM-30LX's "no object" is +inf, other codes NaN); the host clock from the recorded TM0/TM1/TM2
-    exchange (the TM1 round trips use the stamps of the recorded command and reply, so replayed
-    scan stamps match the live ones to within the few µs between a write and its tap). Scans
-    count only while a scan stream is running: from an MD/MS command to the next QT (the driver
-    sends QT to stop, and drains what follows unparsed). Every command resets the parser, as
-    the driver's is idle or reset whenever it sends one.
+    """SCIP 2.0 bytes → scans, as `HokuyoDevice` publishes them: a passive `ScipSession` told
+    both directions. Geometry comes from the recorded PP reply (and with it the model's
+    error-code table), the host clock from the recorded TM0/TM1/TM2 exchange (the TM1 round
+    trips use the stamps of the recorded command and reply, so replayed scan stamps match the
+    live ones to within the few µs between a write and its tap).
     """
 
     def __init__(self, name: str = "hokuyo") -> None:
         self.name = name
-        self._parser = ReplyParser()
-        self._tx_partial = b""
-        self._stream_code: str | None = None
-        self._trips: list[RoundTrip] | None = None
-        self._unwrapper = Unwrapper24()
-        self._tm1_sent: int | None = None
-        self._clock: ScanClock | None = None
-        self._angles: dict[tuple[int, int, int], np.ndarray] = {}
-        self.geometry: ScanGeometry | None = None
-        self.parameters: dict[str, str] = {}
+        self._session = ScipSession()
         self.scan: Scan | None = None
         self.scans = 0
-        self.refused = 0  # scan replies that came with no geometry or clock to decode them
+
+    @property
+    def geometry(self) -> ScanGeometry | None:
+        return self._session.geometry
+
+    @property
+    def parameters(self) -> dict[str, str]:
+        return self._session.parameters
 
     def feed(self, direction: str, stamp_ns: int, data: bytes) -> None:
         if direction == "tx":
-            lines = (self._tx_partial + data).split(b"\n")
-            self._tx_partial = lines.pop()
-            for line in lines:
-                self._on_command(line.strip(b"\r"), stamp_ns)
+            self._session.sent(data, stamp_ns)
             return
-        for reply in self._parser.feed(data):
-            self._on_reply(reply, stamp_ns)
-
-    def _on_command(self, command: bytes, stamp_ns: int) -> None:
-        self._parser.reset()
-        body = command.split(b";", 1)[0]
-        if body == b"QT":
-            self._stream_code = None
-        elif body == b"TM0":
-            self._trips, self._unwrapper, self._tm1_sent = [], Unwrapper24(), None
-        elif body == b"TM1":
-            self._tm1_sent = stamp_ns
-        elif body == b"TM2":
-            if self._trips and self.geometry is not None:
-                window = max(5, round(1.0 / self.geometry.scan_period_s))
-                offset = offset_from_round_trips(self._trips)
-                self._clock = ScanClock(offset, self._unwrapper, window)
-            self._trips = None
-        elif body[:2] in (b"MD", b"MS"):
-            self._stream_code = body[:2].decode("ascii")
-
-    def _on_reply(self, reply: Reply, received_ns: int) -> None:
-        if reply.command == "PP" and reply.status == "00" and reply.parameters:
-            try:
-                self.geometry = ScanGeometry.from_pp(reply.parameters)
-                self.parameters = dict(reply.parameters)
-            except ScipError:
-                self.geometry = None
-        elif reply.command == "TM1" and reply.status == "00" and reply.timestamp is not None:
-            if self._trips is not None and self._tm1_sent is not None:
-                sensor_ms = self._unwrapper.unwrap(reply.timestamp)
-                self._trips.append(RoundTrip(self._tm1_sent, received_ns, sensor_ms))
-                self._tm1_sent = None
-        elif (
-            reply.command == self._stream_code
-            and reply.status == "99"
-            and reply.scan is not None
-            and reply.timestamp is not None
-        ):
-            self._publish(reply, received_ns)
-
-    def _publish(self, reply: Reply, received_ns: int) -> None:
-        g, clock, request = self.geometry, self._clock, reply.scan
-        assert request is not None and reply.timestamp is not None
-        if g is None or clock is None:
-            self.refused += 1
-            return
-        key = (request.start, request.n_values, request.cluster)
-        angles = self._angles.get(key)
-        if angles is None:
-            angles = self._angles[key] = g.angles(*key)
-        self.scan = Scan(
-            ranges=g.ranges_m(reply.values()),
-            angles=angles,
-            stamp_ns=clock.stamp(reply.timestamp, received_ns),
-            range_min=g.range_min_m,
-            range_max=g.range_max_m,
-        )
-        self.scans += 1
+        scans = self._session.feed(data, stamp_ns).scans
+        if scans:
+            self.scan = scans[-1]
+            self.scans += len(scans)
 
     def status(self, now_ns: int) -> DeviceStatus:
-        g = self.geometry
-        period_ns = int(1e9 * max(0.25, 5 * g.scan_period_s)) if g else 250_000_000
-        fresh = self.scan is not None and now_ns - self.scan.stamp_ns <= period_ns
+        session = self._session
+        fresh = self.scan is not None and now_ns - self.scan.stamp_ns <= session.stall_timeout_ns
+        g = session.geometry
         model = g.model if g and g.model else "laser"
-        return DeviceStatus(self.name, self._stream_code is not None and fresh, f"replay: {model}")
+        return DeviceStatus(self.name, session.stream is not None and fresh, f"replay: {model}")
 
     def errors(self) -> dict[str, int]:
-        return {**self._parser.errors, "garbage_bytes": self._parser.garbage_bytes}
+        """The reply parser's counts and the replies that did not answer their request."""
+        errors = self._session.errors()
+        return {
+            **{k: v for k, v in errors.items() if k not in SESSION_ERROR_KINDS},
+            "mismatched_replies": errors["mismatched_replies"],
+        }

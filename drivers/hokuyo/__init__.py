@@ -9,10 +9,11 @@ device, not part of the driver.
 """
 
 from sli.drivers.hokuyo.decode import decode_bytes
-from sli.drivers.hokuyo.device import HokuyoDevice, HokuyoStatus, RawTap, SensorInfo
+from sli.drivers.hokuyo.device import HokuyoDevice, HokuyoStatus, RawTap
 from sli.drivers.hokuyo.geometry import ScanGeometry
 from sli.drivers.hokuyo.parser import Reply, ReplyParser, decode_scan_reply
 from sli.drivers.hokuyo.scip import ScanRequest, ScipError
+from sli.drivers.hokuyo.session import ScipOutput, ScipSession, SensorInfo
 
 __all__ = [
     "HokuyoDevice",
@@ -23,6 +24,8 @@ __all__ = [
     "ScanGeometry",
     "ScanRequest",
     "ScipError",
+    "ScipOutput",
+    "ScipSession",
     "SensorInfo",
     "decode_bytes",
     "decode_scan_reply",

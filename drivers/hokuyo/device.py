@@ -1,10 +1,9 @@
 """Hokuyo SCIP 2.0 driver over pyserial: one worker thread owns the port.
 
-Cycle: open → handshake (QT, and out of SCIP 1.1 / time-adjust mode / a leftover stream) →
-VV/PP/II (geometry from PP) → time sync (TM0, TM1 round trips, TM2) → MD streaming. Faults
-while streaming (checksum or layout errors, error statuses, no scan within the stall timeout)
-send QT, drain until quiet and set up again; after `max_failures` consecutive failures the port
-is closed and reopened. A vanished port (SerialException/OSError) is retried every
+The protocol (handshake, time sync, streaming, recovery) is `ScipSession`'s; this module only
+moves bytes: it opens the port, feeds the session what it reads with the host time, writes what
+the session asks for, and publishes its scans. When the session gives up (`max_failures` in a
+row) the port is closed and reopened; a vanished port (SerialException/OSError) is retried every
 `retry_interval_s`. The runtime reads `latest_scan()` (never blocks) and `status()`.
 """
 
@@ -17,54 +16,23 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
 import serial
 
 from sli.drivers.base import DeviceStatus, Scan
-from sli.drivers.hokuyo.geometry import ScanGeometry
-from sli.drivers.hokuyo.parser import ERROR_KINDS, Reply, ReplyParser
-from sli.drivers.hokuyo.scip import LF, ScanRequest, ScipError, status_meaning
-from sli.drivers.hokuyo.timesync import (
-    RoundTrip,
-    ScanClock,
-    Unwrapper24,
-    offset_from_round_trips,
-)
+from sli.drivers.hokuyo.session import ScipOutput, ScipSession, SensorInfo
 
 RawTap = Callable[[str, int, bytes], None]  # ("rx" | "tx", host monotonic ns, bytes)
 
-DEVICE_ERROR_KINDS = (
-    "timeouts",  # a command got no answer in time
-    "device_errors",  # the sensor answered with an error status
-    "unexpected_replies",  # a well-formed reply nobody asked for
-    "stalls",  # streaming, but no scan within the stall timeout
-    "recoveries",  # QT + drain + set up again
+PORT_ERROR_KINDS = (
     "reconnects",  # port reopened after a failure or a vanished port
     "port_errors",  # SerialException / OSError on the port
     "tap_errors",  # the raw tap callback raised
 )
+READ_TIMEOUT_S = 0.02  # how often the session hears the time when nothing comes
 
 
 class _PortLost(Exception):
     """The serial port failed (unplugged, removed, I/O error)."""
-
-
-class _Fault(Exception):
-    """The sensor misbehaved; recover with QT + drain, count towards a reconnect."""
-
-    def __init__(self, detail: str, scans: int = 0) -> None:
-        super().__init__(detail)
-        self.scans = scans  # scans received since the last set-up (0 = consecutive failure)
-
-
-@dataclass(frozen=True)
-class SensorInfo:
-    """What the sensor said about itself in the last handshake."""
-
-    version: dict[str, str]  # VV
-    parameters: dict[str, str]  # PP
-    state: dict[str, str]  # II
-    geometry: ScanGeometry
 
 
 @dataclass(frozen=True)
@@ -101,31 +69,27 @@ class HokuyoDevice:
         self.port = port
         self.name = name
         self._baudrate = baudrate
-        self._cluster = cluster
-        self._sync_round_trips = sync_round_trips
-        self._max_failures = max(max_failures, 1)
         self._retry_interval_s = retry_interval_s
-        self._answer_timeout_s = answer_timeout_s
-        self._stall_timeout_s = stall_timeout_s
         self._raw_tap = raw_tap
-        self._read_timeout_s = 0.02
-        self._parser = ReplyParser()
+        self._session = ScipSession(
+            cluster=cluster,
+            sync_round_trips=sync_round_trips,
+            max_failures=max_failures,
+            answer_timeout_s=answer_timeout_s,
+            stall_timeout_s=stall_timeout_s,
+        )
         self._serial: serial.Serial | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self._scan_ready = threading.Condition(self._lock)
         self._latest: Scan | None = None
-        self._info: SensorInfo | None = None
         self._state = "starting"
         self._detail = ""
         self._scans = 0
         self._recent: deque[int] = deque(maxlen=256)  # receipt times of recent scans
-        self._counts = dict.fromkeys(DEVICE_ERROR_KINDS, 0)
+        self._counts = dict.fromkeys(PORT_ERROR_KINDS, 0)
         self._opened_once = False
-        self._rx_bytes = 0
-        self._backlog: list[Reply] = []  # replies read along with a command's answer
-        self._backlog_ns = 0
 
     # --- public API -------------------------------------------------------------------------
 
@@ -175,16 +139,14 @@ class HokuyoDevice:
 
     @property
     def info(self) -> SensorInfo | None:
-        return self._info
+        return self._session.info
 
     def status(self) -> HokuyoStatus:
         now = time.monotonic_ns()
         with self._lock:
             recent = sum(1 for t in self._recent if now - t <= 1_000_000_000)
-            errors = {kind: self._parser.errors[kind] for kind in ERROR_KINDS}
-            errors["garbage_bytes"] = self._parser.garbage_bytes
-            errors.update(self._counts)
-            info, latest = self._info, self._latest
+            errors = {**self._session.errors(), **self._counts}
+            info, latest = self._session.info, self._latest
             return HokuyoStatus(
                 port=self.port,
                 state=self._state,
@@ -218,7 +180,7 @@ class HokuyoDevice:
                 continue
             lost = False
             try:
-                self._session()
+                self._pump()
             except _PortLost as e:
                 lost = True
                 self._count("port_errors")
@@ -232,164 +194,60 @@ class HokuyoDevice:
         self._serial = serial.Serial(
             self.port,
             self._baudrate,
-            timeout=self._read_timeout_s,
+            timeout=READ_TIMEOUT_S,
             write_timeout=1.0,
             exclusive=True,
         )
         if self._opened_once:
             self._count("reconnects")
         self._opened_once = True
-        self._parser.reset()
-        self._backlog = []
-        self._set_state("connecting", "")
+
+    def _pump(self) -> None:
+        """Feed the session until it gives up or the driver stops."""
+        with self._lock:
+            out = self._session.open(time.monotonic_ns())
+        self._apply(out)
+        while not self._stop.is_set() and self._session.running:
+            data, received = self._read()
+            with self._lock:
+                out = self._session.feed(data, received)
+            self._apply(out, received)
+
+    def _apply(self, out: ScipOutput, received_ns: int = 0) -> None:
+        for data in out.writes:
+            self._write(data)
+        with self._scan_ready:
+            for scan in out.scans:
+                self._latest = scan
+                self._scans += 1
+                self._recent.append(received_ns)
+            session = self._session
+            if session.state == "streaming" and self._latest is not None:
+                self._state, self._detail = "streaming", ""
+            elif session.state != "streaming":
+                self._state = "connecting"
+                self._detail = session.detail or self._detail
+            self._scan_ready.notify_all()
 
     def _close_port(self, say_goodbye: bool) -> None:
         port, self._serial = self._serial, None
+        goodbye = self._session.close()
         if port is None:
             return
         with contextlib.suppress(serial.SerialException, OSError):
-            if say_goodbye:  # leave the sensor idle with its laser off
-                port.write(b"QT" + LF)
+            if say_goodbye:
+                port.write(goodbye)
                 port.flush()
-                self._tap("tx", b"QT" + LF)
+                self._tap("tx", goodbye)
         with contextlib.suppress(serial.SerialException, OSError):
             port.close()
         if not self._stop.is_set():
             with self._lock:
                 self._state = "disconnected"
 
-    def _session(self) -> None:
-        """Set up and stream on an open port until stopped or `max_failures` in a row."""
-        failures = 0
-        while not self._stop.is_set():
-            try:
-                request, clock, geometry = self._set_up()
-                self._stream(request, clock, geometry)
-                return
-            except _Fault as fault:
-                failures = 1 if fault.scans else failures + 1
-                self._set_state("connecting", str(fault))
-                if failures >= self._max_failures:
-                    return
-                self._count("recoveries")
-                self._stop_and_drain()
-
-    # --- set-up -----------------------------------------------------------------------------
-
-    def _set_up(self) -> tuple[ScanRequest, ScanClock, ScanGeometry]:
-        self._handshake()
-        info = self._identify()
-        clock = self._sync_time(info.geometry)
-        g = info.geometry
-        request = ScanRequest("MD", g.amin, g.amax, self._cluster, 0, 0)
-        self._expect(request.command(), ("00",))
-        return request, clock, g
-
-    def _handshake(self) -> None:
-        """QT until the sensor answers `00` in SCIP 2.0, curing the known bad start states."""
-        for _ in range(5):
-            if self._stop.is_set():
-                raise _Fault("stopping")
-            rx_before = self._rx_bytes
-            qt, _, others = self._transact(b"QT")
-            if others or (qt is None and self._rx_bytes > rx_before):
-                self._stop_and_drain()  # a stream was running, or junk: start clean
-                continue
-            if qt is None:
-                continue
-            if qt.status == "00":
-                return
-            if qt.status == "0E":  # stuck in time-adjust mode
-                self._transact(b"TM2")
-            elif len(qt.status) == 1:  # SCIP 1.1 (URG-04LX power-up)
-                self._transact(b"SCIP2.0")
-            else:
-                self._count("device_errors")
-        raise _Fault("no SCIP 2.0 answer to QT")
-
-    def _identify(self) -> SensorInfo:
-        version = self._expect(b"VV", ("00",)).parameters or {}
-        parameters = self._expect(b"PP", ("00",)).parameters or {}
-        state = self._expect(b"II", ("00",)).parameters or {}
-        try:
-            geometry = ScanGeometry.from_pp(parameters)
-        except ScipError as e:
-            raise _Fault(str(e)) from e
-        info = SensorInfo(version, parameters, state, geometry)
-        self._info = info
-        return info
-
-    def _sync_time(self, geometry: ScanGeometry) -> ScanClock:
-        unwrapper = Unwrapper24()
-        self._expect(b"TM0", ("00", "02"))
-        trips: list[RoundTrip] = []
-        for _ in range(self._sync_round_trips):
-            sent = time.monotonic_ns()
-            reply, received, _ = self._transact(b"TM1")
-            if reply is not None and reply.status == "00" and reply.timestamp is not None:
-                trips.append(RoundTrip(sent, received, unwrapper.unwrap(reply.timestamp)))
-        self._expect(b"TM2", ("00", "03"))
-        if len(trips) < max(1, self._sync_round_trips // 2):
-            raise _Fault(f"time sync: {len(trips)} of {self._sync_round_trips} TM1 answers")
-        window = max(5, round(1.0 / geometry.scan_period_s))
-        return ScanClock(offset_from_round_trips(trips), unwrapper, window)
-
-    # --- streaming --------------------------------------------------------------------------
-
-    def _stream(self, request: ScanRequest, clock: ScanClock, geometry: ScanGeometry) -> None:
-        angles = geometry.angles(request.start, request.n_values, request.cluster)
-        stall_ns = int(1e9 * (self._stall_timeout_s or max(0.25, 5 * geometry.scan_period_s)))
-        last_scan = time.monotonic_ns()
-        scans = 0
-        while not self._stop.is_set():
-            errors_before = self._parser.error_total()
-            replies, received = self._read()
-            for reply in replies:
-                if reply.command == request.code and reply.status == "99" and reply.scan:
-                    self._publish(reply, clock, geometry, angles, received)
-                    last_scan, scans = received, scans + 1
-                elif reply.command == request.code and reply.status in ("00", "98"):
-                    continue  # the ack, or "resumed after an error"
-                elif reply.command == request.code:
-                    self._count("device_errors")
-                    meaning = status_meaning(reply.command, reply.status)
-                    raise _Fault(f"MD status {reply.status}: {meaning}", scans)
-                else:
-                    self._count("unexpected_replies")
-            if self._parser.error_total() > errors_before:
-                raise _Fault("checksum or layout error in the scan stream", scans)
-            if received - last_scan > stall_ns:
-                self._count("stalls")
-                raise _Fault(f"no scan for {(received - last_scan) / 1e9:.2f} s", scans)
-
-    def _publish(
-        self,
-        reply: Reply,
-        clock: ScanClock,
-        geometry: ScanGeometry,
-        angles: np.ndarray,
-        received: int,
-    ) -> None:
-        assert reply.timestamp is not None
-        scan = Scan(
-            ranges=geometry.ranges_m(reply.values()),
-            angles=angles,
-            stamp_ns=clock.stamp(reply.timestamp, received),
-            range_min=geometry.range_min_m,
-            range_max=geometry.range_max_m,
-        )
-        with self._scan_ready:
-            self._latest = scan
-            self._scans += 1
-            self._recent.append(received)
-            if self._state != "streaming":
-                self._state, self._detail = "streaming", ""
-            self._scan_ready.notify_all()
-
     # --- port I/O ---------------------------------------------------------------------------
 
-    def _write(self, command: bytes) -> None:
-        data = command + LF
+    def _write(self, data: bytes) -> None:
         port = self._serial
         assert port is not None
         try:
@@ -398,11 +256,8 @@ class HokuyoDevice:
             raise _PortLost(str(e)) from e
         self._tap("tx", data)
 
-    def _read(self) -> tuple[list[Reply], int]:
-        """One read (up to the read timeout); the replies it completed and its host time."""
-        if self._backlog:
-            replies, self._backlog = self._backlog, []
-            return replies, self._backlog_ns
+    def _read(self) -> tuple[bytes, int]:
+        """One read (up to the read timeout) and its host time."""
         port = self._serial
         assert port is not None
         try:
@@ -410,68 +265,9 @@ class HokuyoDevice:
         except (serial.SerialException, OSError) as e:
             raise _PortLost(str(e)) from e
         received = time.monotonic_ns()
-        if not data:
-            return [], received
-        self._rx_bytes += len(data)
-        self._tap("rx", data, received)
-        return self._parser.feed(data), received
-
-    def _transact(self, command: bytes) -> tuple[Reply | None, int, list[Reply]]:
-        """Send a command; return its reply (matched by echo), the reply's receipt time and
-        the other replies that came first. The reply is None after the answer timeout."""
-        self._write(command)
-        deadline = time.monotonic_ns() + int(self._answer_timeout_s * 1e9)
-        others: list[Reply] = []
-        now = time.monotonic_ns()
-        while now < deadline and not self._stop.is_set():
-            replies, now = self._read()
-            for i, reply in enumerate(replies):
-                if reply.echo == command:
-                    others.extend(replies[:i])
-                    self._backlog, self._backlog_ns = replies[i + 1 :], now
-                    return reply, now, others
-            others.extend(replies)
-        self._count("timeouts")
-        return None, now, others
-
-    def _expect(self, command: bytes, ok: tuple[str, ...]) -> Reply:
-        reply, _, _ = self._transact(command)
-        name = command.decode("ascii")
-        if reply is None:
-            raise _Fault(f"no answer to {name}")
-        if reply.status not in ok:
-            self._count("device_errors")
-            meaning = status_meaning(reply.command, reply.status)
-            raise _Fault(f"{name} answered {reply.status}: {meaning}")
-        return reply
-
-    def _stop_and_drain(self) -> None:
-        """QT, then read and discard until the line has been quiet for a while. QT again every
-        half second while data keeps coming (an earlier QT may have been lost)."""
-        info = self._info
-        quiet_ns = int(1e9 * (max(0.1, 2.5 * info.geometry.scan_period_s) if info else 0.25))
-        port = self._serial
-        assert port is not None
-        self._write(b"QT")
-        start = last = last_qt = time.monotonic_ns()
-        while not self._stop.is_set():
-            try:
-                data = port.read(port.in_waiting or 1)
-            except (serial.SerialException, OSError) as e:
-                raise _PortLost(str(e)) from e
-            now = time.monotonic_ns()
-            if data:
-                self._tap("rx", data, now)
-                last = now
-            elif now - last >= quiet_ns:
-                break
-            if now - start > 3_000_000_000:
-                raise _Fault("the sensor does not stop sending")
-            if now - last_qt > 500_000_000:
-                self._write(b"QT")
-                last_qt = now
-        self._parser.reset()
-        self._backlog = []
+        if data:
+            self._tap("rx", data, received)
+        return data, received
 
     def _tap(self, direction: str, data: bytes, stamp_ns: int | None = None) -> None:
         if self._raw_tap is None:
