@@ -2,10 +2,11 @@
 
 A reply is an echo line, a status line, data lines and an empty line. The parser accepts CR,
 LF or CR LF line ends, verifies every checksum and the exact data layout the echo implies
-(a GD/MD echo fixes the number of data characters), and never raises on bad bytes. When a
-reply breaks (bad checksum, wrong layout, cut short by a new reply) it is dropped, counted, and
-the lines after its echo are searched again for the start of the next reply, so an intact
-reply is recovered whatever garbage came before it.
+(a GD/MD echo fixes the number of data characters; one that names no step, its end before its
+start, is malformed), and never raises on bad bytes. When a reply breaks (bad checksum, wrong
+layout, cut short by a new reply) it is dropped, counted, and the lines after its echo are
+searched again for the start of the next reply, so an intact reply is recovered whatever
+garbage came before it.
 """
 
 from __future__ import annotations
@@ -249,7 +250,7 @@ class ReplyParser:
             else:
                 scan = self._scan
                 assert scan is not None
-                if self._chars != self._expected:
+                if scan.n_values == 0 or self._chars != self._expected:  # 0: end before start
                     self._reject(b"", "malformed")
                     return
                 data = join_block(data_lines[1:])
