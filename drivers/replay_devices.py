@@ -1,114 +1,60 @@
-"""Recorded device bytes → the readings the drivers published, through the drivers' own codecs.
+"""Recorded device bytes → the readings the drivers published, through the drivers' own sessions.
 
 Each class is fed the bytes of one device in recorded order (`feed(direction, stamp_ns, data)`)
-and follows the driver's state from both directions: what the host wrote (tx) tells when the
-driver (re)connected, synchronised time or started streaming; what it read (rx) goes through
-the same parser, odometry, geometry and time-sync code the driver runs. Stamps stay on the
-recording's clock; the replay robot maps them to its caller's.
+and hands both directions to the protocol session the driver runs (`KobukiSession`,
+`ScipSession`), passively: what the host wrote (tx) tells when the driver (re)connected,
+synchronised time or started streaming; what it read (rx) goes through the same parser,
+odometry, geometry and time sync. Stamps stay on the recording's clock; the replay robot maps
+them to its caller's.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan
 from sli.drivers.hokuyo.geometry import ScanGeometry
 from sli.drivers.hokuyo.session import SESSION_ERROR_KINDS, ScipSession
-from sli.drivers.kobuki.codec import (
-    Feedback,
-    FirmwareVersion,
-    HardwareVersion,
-    RequestExtra,
-    UniqueId,
-)
-from sli.drivers.kobuki.driver import SUPPORTED_FIRMWARE_MAJOR, KobukiConfig
-from sli.drivers.kobuki.odometry import KobukiOdometry
-from sli.drivers.kobuki.parser import command_parser, feedback_parser
-from sli.drivers.kobuki.readings import feedback_readings
-
-
-@dataclass
-class _Handshake:
-    hardware: HardwareVersion | None = None
-    firmware: FirmwareVersion | None = None
-    unique_id: UniqueId | None = None
-    refused: bool = False
+from sli.drivers.kobuki.session import KobukiConfig, KobukiSession
 
 
 class KobukiReplay:
-    """Kobuki bytes → odometry and safety inputs, as `KobukiDriver` derives them.
-
-    A request-extra written while the link was up marks a (re)connection: the driver reopened
-    the port, so the bytes of the earlier connection are not continued, and frames count only
-    once the base has told its versions and id (then the odometry resumes for the same base and
-    starts afresh for another, as in the driver). Frames before any request (a tap attached to
-    a running driver) count at once.
-    """
+    """Kobuki bytes → odometry and safety inputs, as `KobukiDriver` derives them: a passive
+    `KobukiSession` told both directions (a request extra written while no handshake runs
+    marks a reconnection, and the session decides, as the driver's does, whether the odometry
+    resumes or starts afresh)."""
 
     def __init__(self, name: str = "kobuki", config: KobukiConfig | None = None) -> None:
         self.name = name
-        self._timeout_ns = int((config or KobukiConfig()).feedback_timeout_s * 1e9)
-        self._rx = feedback_parser()
-        self._tx = command_parser()
-        self._odometry = KobukiOdometry()
-        self._handshake: _Handshake | None = None
-        self._unique_id: UniqueId | None = None
-        self._detail = "no data yet"
-        self.connected = False
-        self.feedback: Feedback | None = None
-        self.odometry: Odometry | None = None
-        self.safety = SafetyInputs()
-        self.frames = 0
-        self.last_frame_ns: int | None = None
+        self._session = KobukiSession(config)
+
+    @property
+    def odometry(self) -> Odometry | None:
+        return self._session.odometry
+
+    @property
+    def safety(self) -> SafetyInputs:
+        return self._session.safety
 
     def feed(self, direction: str, stamp_ns: int, data: bytes) -> None:
         if direction == "tx":
-            for frame in self._tx.feed(data, stamp_ns):
-                requests = any(isinstance(c, RequestExtra) for c in frame.commands)
-                if requests and self._handshake is None:
-                    self._rx.finish()
-                    self._handshake = _Handshake()
-                    self.connected = False
-                    self._detail = "handshake"
-            return
-        for fb in self._rx.feed(data, stamp_ns):
-            self._on_feedback(fb)
-
-    def _on_feedback(self, fb: Feedback) -> None:
-        hs = self._handshake
-        if hs is not None:
-            if hs.refused:
-                return
-            hs.hardware = fb.hardware_version or hs.hardware
-            hs.firmware = fb.firmware_version or hs.firmware
-            hs.unique_id = fb.unique_id or hs.unique_id
-            if hs.firmware is not None and hs.firmware.major != SUPPORTED_FIRMWARE_MAJOR:
-                hs.refused = True
-                self._detail = f"firmware {hs.firmware} refused"
-                return
-            if not (hs.hardware and hs.firmware and hs.unique_id):
-                return
-            if self._unique_id is not None and self._unique_id == hs.unique_id:
-                self._odometry.resume()
-            else:
-                self._odometry.rebaseline()
-            self._unique_id = hs.unique_id
-            self._handshake = None
-            self._detail = f"hardware {hs.hardware}, firmware {hs.firmware}, id {hs.unique_id}"
-        self.connected = True
-        self.feedback = fb
-        self.frames += 1
-        self.last_frame_ns = fb.stamp_ns
-        readings = feedback_readings(self._odometry, fb)
-        if readings is not None:
-            self.odometry, self.safety = readings
+            self._session.sent(data, stamp_ns)
+        else:
+            self._session.feed(data, stamp_ns)
 
     def status(self, now_ns: int) -> DeviceStatus:
-        fresh = self.last_frame_ns is not None and now_ns - self.last_frame_ns <= self._timeout_ns
-        return DeviceStatus(self.name, self.connected and fresh, f"replay: {self._detail}")
+        s = self._session
+        last = s.last_frame_ns
+        fresh = last is not None and now_ns - last <= s.feedback_timeout_ns
+        return DeviceStatus(self.name, s.connected and fresh, f"replay: {self._detail()}")
+
+    def _detail(self) -> str:
+        s = self._session
+        if s.handshake is not None:
+            refused = s.handshake.refused
+            return f"firmware {s.handshake.firmware} refused" if refused else "handshake"
+        return str(s.info) if s.info is not None else "no data yet"
 
     def errors(self) -> dict[str, int]:
-        return self._rx.counters.as_dict()
+        return self._session.parser.counters.as_dict()
 
 
 class HokuyoReplay:

@@ -1,12 +1,10 @@
 """Kobuki serial driver: one I/O thread owns the port, the loop thread only reads snapshots.
 
-The thread opens the port (pyserial, 115200 8N1), does the start-up handshake (request extra →
-hardware/firmware version and unique id; firmware major must be 1), then streams: every feedback
-frame is host-stamped and folded into odometry and safety inputs, and the base-control command
-is (re)sent every `send_period_s`, at once when it changes, and forced to zero when the user has
-not commanded for `command_timeout_s` (the base has no watchdog of its own). A read or write
-error, or no feedback for `feedback_timeout_s`, marks the link down; the thread then retries
-every `reconnect_interval_s`, redoing the handshake, for as long as the driver lives.
+The protocol (handshake, odometry, command schedule, timeouts) is `KobukiSession`'s; this module
+only moves bytes. The thread opens the port (pyserial, 115200 8N1), feeds the session every read
+with its host stamp, writes what it asks for, and waits on the port, a wake-up pipe and the
+session's next deadline. A read or write error, or a session that lost the link, closes the
+port; the thread then retries every `reconnect_interval_s`, for as long as the driver lives.
 """
 
 from __future__ import annotations
@@ -17,35 +15,23 @@ import os
 import select
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import serial
 
 from sli.drivers.base import DeviceStatus, Odometry, RobotError, SafetyInputs
-from sli.drivers.kobuki.codec import (
-    BaseControl,
-    Extra,
-    Feedback,
-    FirmwareVersion,
-    HardwareVersion,
-    RequestExtra,
-    Sequence,
-    SoundSequence,
-    SubPayload,
-    UniqueId,
-    encode_records,
-)
+from sli.drivers.kobuki.codec import Feedback, SoundSequence, SubPayload
 from sli.drivers.kobuki.commands import base_control
-from sli.drivers.kobuki.odometry import KobukiOdometry
-from sli.drivers.kobuki.parser import FrameParser, feedback_parser
-from sli.drivers.kobuki.readings import feedback_readings
+from sli.drivers.kobuki.session import (
+    STOP,
+    DeviceInfo,
+    KobukiConfig,
+    KobukiOutput,
+    KobukiSession,
+)
 
 log = logging.getLogger(__name__)
-
-SUPPORTED_FIRMWARE_MAJOR = 1
-STOP = BaseControl(0, 0)
 
 RawTap = Callable[[str, int, bytes], None]
 """(direction "rx" | "tx", host stamp ns, bytes): every byte read from or written to the port."""
@@ -57,29 +43,6 @@ class KobukiError(RobotError):
 
 class FirmwareRefused(KobukiError):
     """The base runs a firmware whose protocol this driver does not speak."""
-
-
-@dataclass(frozen=True)
-class KobukiConfig:
-    baudrate: int = 115200
-    send_period_s: float = 0.02  # base control re-sent at 50 Hz (the base wants >= 20 Hz)
-    command_timeout_s: float = 0.25  # zero velocity after this long without set_velocity
-    feedback_timeout_s: float = 0.5  # no frame for this long = link lost
-    reconnect_interval_s: float = 0.5
-    handshake_timeout_s: float = 1.0
-    extra_retry_s: float = 0.2  # re-send request extra until every answer came
-    write_timeout_s: float = 0.1
-    beep_sequence: Sequence = Sequence.BUTTON
-
-
-@dataclass(frozen=True)
-class DeviceInfo:
-    hardware: HardwareVersion
-    firmware: FirmwareVersion
-    unique_id: UniqueId
-
-    def __str__(self) -> str:
-        return f"hardware {self.hardware}, firmware {self.firmware}, id {self.unique_id}"
 
 
 @dataclass(frozen=True)
@@ -100,16 +63,6 @@ class LinkStatus:
     tap_errors: int = 0
 
 
-@dataclass
-class _Handshake:
-    started: float
-    last_request: float = 0.0
-    frames: int = 0
-    hardware: HardwareVersion | None = None
-    firmware: FirmwareVersion | None = None
-    unique_id: UniqueId | None = None
-
-
 class KobukiDriver:
     """The Kobuki base on `port`. `start()` blocks until the first handshake succeeds (or raises
     KobukiError / FirmwareRefused); afterwards the link survives unplugging."""
@@ -123,8 +76,7 @@ class KobukiDriver:
         self.port = port
         self.config = config or KobukiConfig()
         self._raw_tap = raw_tap
-        self._parser: FrameParser[Feedback] = feedback_parser()
-        self._odometry = KobukiOdometry()
+        self._session = KobukiSession(self.config, port)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._first_outcome = threading.Event()
@@ -134,27 +86,9 @@ class KobukiDriver:
         os.set_blocking(self._wake_w, False)
         self._thread: threading.Thread | None = None
         self._ser: serial.Serial | None = None
-        self._handshake: _Handshake | None = None
         self._next_attempt = 0.0
-        self._last_frame_host = 0.0  # time.monotonic() of the newest frame on this connection
-        # user side (written by the loop thread, read by the I/O thread)
-        self._command: tuple[BaseControl, float] = (STOP, 0.0)
-        self._outbox: deque[SubPayload] = deque()
-        # device side (written by the I/O thread, read by anyone)
-        self._connected = False
         self._detail = "not started"
-        self._info: DeviceInfo | None = None
-        self._feedback: Feedback | None = None
-        self._odom: Odometry | None = None
-        self._safety = SafetyInputs()
-        self._last_frame_ns: int | None = None
-        self._frames = 0
-        self._recent: deque[float] = deque()  # arrival times of the last second's frames
-        self._connects = 0
         self._commands_sent = 0
-        self._sent: BaseControl | None = None
-        self._next_send = 0.0
-        self._timed_out = False
         self._tap_errors = 0
         self._closed = False
 
@@ -172,8 +106,9 @@ class KobukiDriver:
         if self._first_error is not None:
             self.close()
             raise self._first_error
-        assert self._info is not None
-        return self._info
+        info = self._session.info
+        assert info is not None
+        return info
 
     def set_velocity(self, v: float, omega: float) -> None:
         """Command body velocity (m/s, rad/s). Non-finite values command a stop."""
@@ -181,9 +116,7 @@ class KobukiDriver:
             cmd = base_control(v, omega)
         except ValueError:
             cmd = STOP
-        previous = self._command[0]
-        self._command = (cmd, time.monotonic())
-        if cmd != previous or self._timed_out:
+        if self._session.set_command(cmd, time.monotonic_ns()):
             self._wake()
 
     def beep(self) -> None:
@@ -192,8 +125,8 @@ class KobukiDriver:
     def send(self, *records: SubPayload) -> None:
         """Queue commands (sound, GP output, gains …) for the next write; dropped while the
         link is down so that nothing stale plays after a reconnect."""
-        if self._connected:
-            self._outbox.extend(records)
+        if self._session.connected:
+            self._session.outbox.extend(records)
             self._wake()
 
     def set_raw_tap(self, tap: RawTap | None) -> None:
@@ -201,42 +134,43 @@ class KobukiDriver:
 
     @property
     def connected(self) -> bool:
-        return self._connected
+        return self._session.connected
 
     def feedback(self) -> Feedback | None:
-        return self._feedback
+        return self._session.feedback
 
     def odometry(self) -> Odometry | None:
-        return self._odom
+        return self._session.odometry
 
     def safety(self) -> SafetyInputs:
-        return self._safety
+        return self._session.safety
 
     def info(self) -> DeviceInfo | None:
-        return self._info
+        return self._session.info
 
     def link(self) -> LinkStatus:
         with self._lock:
+            s = self._session
             age = None
-            if self._last_frame_ns is not None:
-                age = (time.monotonic_ns() - self._last_frame_ns) * 1e-9
+            if s.last_frame_ns is not None:
+                age = (time.monotonic_ns() - s.last_frame_ns) * 1e-9
             return LinkStatus(
                 port=self.port,
-                connected=self._connected,
+                connected=s.connected,
                 detail=self._detail,
-                frames=self._frames,
-                frames_per_s=self._frame_rate() if self._connected else 0.0,
+                frames=s.frames,
+                frames_per_s=s.frame_rate() if s.connected else 0.0,
                 feedback_age_s=age,
-                errors=self._parser.counters.as_dict(),
-                connects=self._connects,
+                errors=s.parser.counters.as_dict(),
+                connects=s.connects,
                 commands_sent=self._commands_sent,
-                command_timed_out=self._timed_out,
-                info=self._info,
+                command_timed_out=s.command_timed_out,
+                info=s.info,
                 tap_errors=self._tap_errors,
             )
 
     def device_status(self) -> DeviceStatus:
-        return DeviceStatus("kobuki", self._connected, self._detail)
+        return DeviceStatus("kobuki", self._session.connected, self._detail)
 
     def close(self) -> None:
         """Stop the base, release the port and end the I/O thread. Safe to call twice."""
@@ -296,94 +230,71 @@ class KobukiDriver:
         except (serial.SerialException, OSError, ValueError) as e:
             self._lose(KobukiError(f"cannot open Kobuki port {self.port}: {e}"))
             return
-        self._parser.finish()  # bytes of an earlier connection are not continued
-        now = time.monotonic()
-        self._handshake = _Handshake(started=now)
-        self._last_frame_host = now
+        with self._lock:
+            out = self._session.open(time.monotonic_ns())
+        try:
+            self._apply(out)
+        except (serial.SerialException, OSError) as e:
+            self._lose(KobukiError(f"link error on {self.port}: {e}"))
 
-    def _lose(self, error: KobukiError) -> None:
+    def _service(self) -> None:
+        assert self._ser is not None
+        fd = self._ser.fileno()
+        wait_s = max(0.0, (self._session.deadline_ns() - time.monotonic_ns()) * 1e-9)
+        ready, _, _ = select.select([fd, self._wake_r], [], [], wait_s)
+        if self._wake_r in ready:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self._wake_r, 256)
+        data = b""
+        if fd in ready:
+            data = self._ser.read(max(1, self._ser.in_waiting))
+        stamp = time.monotonic_ns()
+        if data:
+            self._tap("rx", stamp, data)
+        if self._stop.is_set():
+            return
+        with self._lock:
+            was_connected = self._session.connected
+            out = self._session.feed(data, stamp)
+        self._apply(out, was_connected)
+
+    def _apply(self, out: KobukiOutput, was_connected: bool = False) -> None:
+        """Write what the session asked for; act on its events. A session that gave up on the
+        link has said its last words (a stop) already: those are written if the port still
+        takes them, and the port is closed."""
+        ended = next((e for e in out.events if e.kind in ("lost", "refused")), None)
+        for frame in out.writes:
+            if ended is None:
+                self._write(frame)
+            else:
+                with contextlib.suppress(serial.SerialException, OSError):
+                    self._write(frame)
+        for event in out.events:
+            if event.kind == "connected":
+                with self._lock:
+                    self._detail = f"connected: {event.detail}"
+                log.info("Kobuki on %s: %s", self.port, event.detail)
+                self._first_outcome.set()
+        if ended is not None:
+            error = FirmwareRefused if ended.kind == "refused" else KobukiError
+            self._lose(error(ended.detail), was_connected)
+
+    def _lose(self, error: KobukiError, was_connected: bool | None = None) -> None:
         """A connection attempt failed or the link broke: report it at once (the first failure
         ends start()), close the port and let the retry loop reconnect."""
         if self._detail != str(error) and self._first_outcome.is_set():
             log.warning("%s", error)  # a failure of start() is its caller's to report
-        was_connected = self._connected
+        if was_connected is None:
+            was_connected = self._session.connected
         with self._lock:
-            self._connected = False
             self._detail = str(error)
+            self._session.close()
         if not self._first_outcome.is_set():
             self._first_error = error
             self._first_outcome.set()
-        self._outbox.clear()
         self._close_port()
         if was_connected:
             self._next_attempt = time.monotonic()  # try at once, then every interval
-
-    def _service(self) -> None:
-        assert self._ser is not None
-        cfg = self.config
-        now = time.monotonic()
-        hs = self._handshake
-        if hs is not None:
-            if now - hs.last_request >= cfg.extra_retry_s:
-                flags = Extra.HARDWARE_VERSION | Extra.FIRMWARE_VERSION | Extra.UNIQUE_ID
-                self._write(encode_records(RequestExtra(int(flags))))
-                hs.last_request = now
-            retry_at = hs.last_request + cfg.extra_retry_s
-            deadline = min(hs.started + cfg.handshake_timeout_s, retry_at)
-        else:
-            deadline = min(self._last_frame_host + cfg.feedback_timeout_s, self._next_send)
-            cmd, at = self._command
-            if cmd != STOP and not self._timed_out:
-                deadline = min(deadline, at + cfg.command_timeout_s)
-        fd = self._ser.fileno()
-        ready, _, _ = select.select([fd, self._wake_r], [], [], max(0.0, deadline - now))
-        if self._wake_r in ready:
-            with contextlib.suppress(BlockingIOError):
-                os.read(self._wake_r, 256)
-        if fd in ready:
-            data = self._ser.read(max(1, self._ser.in_waiting))
-            stamp = time.monotonic_ns()
-            self._tap("rx", stamp, data)
-            frames = self._parser.feed(data, stamp)
-            if frames:
-                self._last_frame_host = time.monotonic()
-                for fb in frames:
-                    if self._ser is None:
-                        break  # the handshake refused the device
-                    self._on_feedback(fb)
-        if self._stop.is_set() or self._ser is None:
-            return
-        now = time.monotonic()
-        if self._handshake is not None:
-            if now - self._handshake.started >= cfg.handshake_timeout_s:
-                got = "no feedback" if self._handshake.frames == 0 else "no version answer"
-                self._lose(
-                    KobukiError(
-                        f"Kobuki on {self.port}: {got} within {cfg.handshake_timeout_s:.1f} s"
-                        " (is the base switched on?)"
-                    )
-                )
-            return
-        if now - self._last_frame_host > cfg.feedback_timeout_s:
-            age = now - self._last_frame_host
-            self._lose(KobukiError(f"no feedback from {self.port} for {age:.2f} s"))
-            return
-        self._send_command(now)
-
-    def _send_command(self, now: float) -> None:
-        cmd, at = self._command
-        timed_out = now - at > self.config.command_timeout_s
-        if timed_out:
-            cmd = STOP
-        # Set before the write: whoever sees the stop on the wire also sees why.
-        self._timed_out = timed_out
-        if cmd != self._sent or self._outbox or now >= self._next_send:
-            extras = []
-            while self._outbox:
-                extras.append(self._outbox.popleft())
-            self._write(encode_records(cmd, *extras))
-            self._sent = cmd
-            self._next_send = now + self.config.send_period_s
 
     def _write(self, frame: bytes) -> None:
         assert self._ser is not None
@@ -402,74 +313,18 @@ class KobukiDriver:
             if self._tap_errors == 1:
                 log.exception("Kobuki raw tap failed (further failures are only counted)")
 
-    def _on_feedback(self, fb: Feedback) -> None:
-        hs = self._handshake
-        if hs is not None:
-            hs.frames += 1
-            hs.hardware = fb.hardware_version or hs.hardware
-            hs.firmware = fb.firmware_version or hs.firmware
-            hs.unique_id = fb.unique_id or hs.unique_id
-            if hs.firmware is not None and hs.firmware.major != SUPPORTED_FIRMWARE_MAJOR:
-                self._lose(
-                    FirmwareRefused(
-                        f"Kobuki on {self.port} runs firmware {hs.firmware}; this driver"
-                        f" speaks major version {SUPPORTED_FIRMWARE_MAJOR} only"
-                    )
-                )
-                return
-            if not (hs.hardware and hs.firmware and hs.unique_id):
-                return
-            self._on_connected(DeviceInfo(hs.hardware, hs.firmware, hs.unique_id))
-        with self._lock:
-            self._feedback = fb
-            self._last_frame_ns = fb.stamp_ns
-            self._frames += 1
-            now = time.monotonic()
-            self._recent.append(now)
-            while now - self._recent[0] > 1.0:
-                self._recent.popleft()
-            readings = feedback_readings(self._odometry, fb)
-            if readings is not None:
-                self._odom, self._safety = readings
-
-    def _frame_rate(self) -> float:
-        recent = self._recent
-        if len(recent) < 2:
-            return 0.0
-        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
-
-    def _on_connected(self, info: DeviceInfo) -> None:
-        self._handshake = None
-        self._command = (STOP, 0.0)  # a command from before the loss is not resumed
-        self._outbox.clear()
-        self._sent = None
-        self._next_send = 0.0
-        if self._info is not None and self._info.unique_id == info.unique_id:
-            self._odometry.resume()  # the same base: its counters ran on meanwhile
-        else:
-            self._odometry.rebaseline()
-        with self._lock:
-            self._info = info
-            self._connected = True
-            self._detail = f"connected: {info}"
-            self._connects += 1
-            self._recent.clear()
-        log.info("Kobuki on %s: %s", self.port, info)
-        self._first_outcome.set()
-
     def _close_port(self) -> None:
-        self._handshake = None
-        with self._lock:
-            self._connected = False
         ser, self._ser = self._ser, None
         if ser is not None:
             with contextlib.suppress(serial.SerialException, OSError):
                 ser.close()
 
     def _shutdown(self) -> None:
-        if self._ser is not None and self._connected:
+        with self._lock:
+            goodbye = self._session.close()
+        if self._ser is not None and goodbye:
             try:
-                self._write(encode_records(STOP))
+                self._write(goodbye)
                 self._ser.flush()
             except (serial.SerialException, OSError):
                 pass
