@@ -13,15 +13,11 @@ stalls, unplug/replug (the symlink vanishes and comes back on a new pty), and ba
 from __future__ import annotations
 
 import argparse
-import contextlib
-import errno
 import os
-import select
 import signal
 import sys
 import threading
 import time
-import tty
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -43,6 +39,7 @@ from sli.drivers.hokuyo.scip import (
     scan_data_lines,
     with_checksum,
 )
+from sli.drivers.pty_device import PtyDevice
 
 # host ns of step 0 → metres over AMIN..AMAX in the `Scan` convention: +inf = nothing within
 # range, NaN = an invalid reading; each is sent as the model's error code for it
@@ -173,6 +170,7 @@ class HokuyoEmulator:
         start_time_ms: int = 0,
         clock_skew_ppm: float = 0.0,
         start_state: str = "boot",
+        clock: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         if model not in MODELS:
             raise ValueError(f"unknown model {model!r}; choose from {', '.join(MODELS)}")
@@ -180,18 +178,14 @@ class HokuyoEmulator:
             raise ValueError(f"unknown start state {start_state!r}")
         self.spec = MODELS[model]
         self.geometry = self.spec.geometry
-        self.link = Path(link) if link is not None else None
+        self._clock = clock
         self._ranges = self._range_source(ranges)
         self._start_time_ms = start_time_ms
         self._skew = 1.0 + clock_skew_ppm * 1e-6
         self._start_state = start_state
         self._lock = threading.Lock()
         self._faults = _Faults()
-        self._thread: threading.Thread | None = None
-        self._running = False
-        self._master = -1
-        self._slave = -1
-        self._slave_name = ""
+        self._pty = PtyDevice(self, self._lock, link, name="hokuyo-emulator", clock=clock)
         self.scans: deque[ScanRecord] = deque(maxlen=4000)
         self.commands: deque[bytes] = deque(maxlen=1000)
         self._power_on()
@@ -199,27 +193,25 @@ class HokuyoEmulator:
     # --- public API -------------------------------------------------------------------------
 
     @property
+    def link(self) -> Path | None:
+        return self._pty.link
+
+    @property
     def port(self) -> str:
-        return str(self.link) if self.link is not None else self._slave_name
+        return self._pty.port
 
     @property
     def plugged(self) -> bool:
-        return self._master >= 0
+        return self._pty.plugged
 
     def start(self) -> HokuyoEmulator:
-        self._open_pty()
-        self._running = True
-        self._thread = threading.Thread(target=self._run, name="hokuyo-emulator", daemon=True)
-        self._thread.start()
+        """Serve the pty from a thread of its own (without `start`, the emulator is driven
+        in-process through `receive` and `poll`)."""
+        self._pty.start()
         return self
 
     def close(self) -> None:
-        self._running = False
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._close_pty()
+        self._pty.close()
 
     def __enter__(self) -> HokuyoEmulator:
         return self.start()
@@ -229,7 +221,7 @@ class HokuyoEmulator:
 
     def sensor_ms(self, now_ns: int | None = None) -> int:
         """The sensor's 24-bit millisecond counter at host time `now_ns`."""
-        t = time.monotonic_ns() if now_ns is None else now_ns
+        t = self._clock() if now_ns is None else now_ns
         elapsed_ms = (t - self._boot_ns) * self._skew / 1e6
         return int(self._timer_origin_ms + elapsed_ms) % TIMESTAMP_MODULUS
 
@@ -256,18 +248,15 @@ class HokuyoEmulator:
     def stall(self, seconds: float) -> None:
         """Say nothing and ignore everything for `seconds` (the scan schedule keeps turning)."""
         with self._lock:
-            self._faults.stalled_until_ns = time.monotonic_ns() + int(seconds * 1e9)
+            self._faults.stalled_until_ns = self._clock() + int(seconds * 1e9)
 
     def unplug(self) -> None:
         """The device vanishes: pty closed, symlink removed. State is lost (power cycle)."""
-        with self._lock:
-            self._close_pty()
+        self._pty.unplug()
 
     def replug(self) -> None:
         """The device comes back on a new pty (the symlink points at it), freshly powered."""
-        with self._lock:
-            self._power_on()
-            self._open_pty()
+        self._pty.replug(self._power_on)
 
     # --- device state -----------------------------------------------------------------------
 
@@ -277,8 +266,7 @@ class HokuyoEmulator:
         self._time_adjust = False
         self._stream: _Stream | None = None
         self._inbuf = b""
-        self._outbuf = bytearray()
-        self._boot_ns = time.monotonic_ns()
+        self._boot_ns = self._clock()
         self._timer_origin_ms = self._start_time_ms
         if self._start_state == "streaming":
             self._scip2, self._laser_on = True, True
@@ -299,74 +287,14 @@ class HokuyoEmulator:
         counter = iter(range(1 << 62))
         return lambda _t: frames[next(counter) % len(frames)]
 
-    def _open_pty(self) -> None:
-        master, slave = os.openpty()
-        tty.setraw(slave)  # no echo or line editing before the driver configures the port
-        os.set_blocking(master, False)
-        self._master, self._slave = master, slave
-        self._slave_name = os.ttyname(slave)
-        if self.link is not None:
-            tmp = self.link.with_name(self.link.name + ".tmp")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(self._slave_name)
-            os.replace(tmp, self.link)
+    # --- the device model (`PtyDevice` calls these with the lock held) ---------------------
 
-    def _close_pty(self) -> None:
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = -1
-
-    # --- emulator thread --------------------------------------------------------------------
-
-    def _run(self) -> None:
-        while self._running:
-            with self._lock:
-                master = self._master
-            if master < 0:
-                time.sleep(0.01)
-                continue
-            try:
-                readable, _, _ = select.select([master], [], [], self._idle_wait())
-            except (OSError, ValueError):  # closed under us by unplug()
-                continue
-            with self._lock:
-                if self._master != master:
-                    continue
-                now = time.monotonic_ns()
-                stalled = now < self._faults.stalled_until_ns
-                if readable:
-                    self._read_commands(stalled)
-                if not stalled:
-                    while self._faults.garbage:
-                        self._send(self._faults.garbage.popleft())
-                self._stream_due(now, stalled)
-                self._flush()
-
-    def _idle_wait(self) -> float:
-        stream = self._stream
-        if stream is None:
-            return 0.02
-        due = stream.next_start_ns + int(self.geometry.scan_period_s * 1e9)
-        return min(max((due - time.monotonic_ns()) / 1e9, 0.0), 0.02)
-
-    def _read_commands(self, stalled: bool) -> None:
-        try:
-            data = os.read(self._master, 4096)
-        except BlockingIOError:
-            return
-        except OSError as e:  # EIO: nobody holds the slave open (our own fd keeps it open)
-            if e.errno != errno.EIO:
-                raise
-            return
-        if stalled:
-            return
+    def receive(self, data: bytes) -> bytes:
+        """Command bytes from the host; the answers to every complete line."""
+        if self._clock() < self._faults.stalled_until_ns:
+            return b""  # stalled: deaf as well as silent
         self._inbuf += data
+        out = bytearray()
         while True:
             cut = min(
                 (i for i in (self._inbuf.find(b"\n"), self._inbuf.find(b"\r")) if i >= 0),
@@ -377,24 +305,27 @@ class HokuyoEmulator:
             line, self._inbuf = self._inbuf[:cut], self._inbuf[cut + 1 :]
             if line:
                 self.commands.append(line)
-                self._send(self._answer(line))
+                out += self._answer(line)
         self._inbuf = self._inbuf[-256:]
+        return bytes(out)
 
-    def _send(self, data: bytes) -> None:
-        self._outbuf += data
-        if len(self._outbuf) > 1 << 16:  # nobody reads: the device's buffer overflows
-            del self._outbuf[: len(self._outbuf) - (1 << 16)]
+    def poll(self, plugged: bool = True) -> bytes:
+        """Injected garbage, and the scan that is due (if streaming)."""
+        now = self._clock()
+        if not plugged:
+            self._stream_due(now)  # nobody hears it
+            return b""
+        garbage = b""
+        if now >= self._faults.stalled_until_ns:
+            garbage = b"".join(self._faults.garbage)
+            self._faults.garbage.clear()
+        return garbage + self._stream_due(now)
 
-    def _flush(self) -> None:
-        while self._outbuf:
-            try:
-                n = os.write(self._master, self._outbuf)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self._outbuf.clear()
-                return
-            del self._outbuf[:n]
+    def next_due_ns(self) -> int | None:
+        stream = self._stream
+        if stream is None:
+            return None
+        return stream.next_start_ns + int(self.geometry.scan_period_s * 1e9)
 
     # --- commands ---------------------------------------------------------------------------
 
@@ -455,7 +386,7 @@ class HokuyoEmulator:
     def _reset(self, line: bytes, body: bytes) -> bytes:
         self._laser_on, self._stream = False, None
         if body == b"RS":
-            self._boot_ns, self._timer_origin_ms = time.monotonic_ns(), 0
+            self._boot_ns, self._timer_origin_ms = self._clock(), 0
         return encode_reply(line, "00")
 
     def _tm(self, line: bytes, body: bytes) -> bytes:
@@ -496,7 +427,7 @@ class HokuyoEmulator:
             return encode_reply(line, status)
         if not self._laser_on:
             return encode_reply(line, "10")
-        now = time.monotonic_ns()
+        now = self._clock()
         values = self._values(request, now)
         return encode_reply(line, "00", scan_data_lines(self.sensor_ms(now), values, request.width))
 
@@ -505,7 +436,7 @@ class HokuyoEmulator:
         if request is None:
             return encode_reply(line, status)
         self._laser_on = True
-        self._stream = _Stream(request, time.monotonic_ns(), request.count, line[len(body) :])
+        self._stream = _Stream(request, self._clock(), request.count, line[len(body) :])
         return encode_reply(line, "00")
 
     _HANDLERS: ClassVar[dict[str, Callable[[HokuyoEmulator, bytes, bytes], bytes]]] = {
@@ -548,22 +479,23 @@ class HokuyoEmulator:
         values = np.where(np.isfinite(nearest), nearest, groups[:, 0])
         return values.astype(np.int64)
 
-    def _stream_due(self, now: int, stalled: bool) -> None:
+    def _stream_due(self, now: int) -> bytes:
+        """The scan due by `now` (the latest one, if several were), sent unless stalled."""
         stream = self._stream
         if stream is None:
-            return
+            return b""
         period = int(self.geometry.scan_period_s * 1e9)
         if now < stream.next_start_ns + period:
-            return
+            return b""
         missed = (now - stream.next_start_ns) // period - 1  # the sensor sends the latest scan
         step0 = stream.next_start_ns + missed * period
         stream.next_start_ns = step0 + period * (1 + stream.request.interval)
-        if stalled:
-            return
-        self._send(self._scan_reply(step0))
-        self._flush()
+        if now < self._faults.stalled_until_ns:
+            return b""
+        reply = self._scan_reply(step0)
         if stream.request.count and stream.remaining == 0:
             self._stream = None
+        return reply
 
     def _scan_reply(self, step0: int) -> bytes:
         """One MD/MS scan started at host time `step0`, with any pending fault applied."""
@@ -591,7 +523,7 @@ class HokuyoEmulator:
         if self._faults.truncate_scans:
             self._faults.truncate_scans -= 1
             reply = reply[: len(reply) // 2]
-        self.scans.append(ScanRecord(sensor_ms, step0, time.monotonic_ns(), values))
+        self.scans.append(ScanRecord(sensor_ms, step0, self._clock(), values))
         return reply
 
 

@@ -205,6 +205,11 @@ class ScipSession:
         """Active and not given up."""
         return self._procedure is not None
 
+    def deadline_ns(self) -> int | None:
+        """None: the session keeps no timer of its own; feed it at the transport's read
+        timeout (tens of ms) so that its answer and stall timeouts run."""
+        return None
+
     @property
     def stall_timeout_ns(self) -> int:
         """No scan for this long while streaming is a stall (default max(0.25 s, 5 periods))."""

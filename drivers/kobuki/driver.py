@@ -33,6 +33,8 @@ from sli.drivers.kobuki.session import (
 
 log = logging.getLogger(__name__)
 
+IDLE_WAIT_S = 0.02  # the longest wait on the port when the session has nothing to time
+
 RawTap = Callable[[str, int, bytes], None]
 """(direction "rx" | "tx", host stamp ns, bytes): every byte read from or written to the port."""
 
@@ -240,7 +242,9 @@ class KobukiDriver:
     def _service(self) -> None:
         assert self._ser is not None
         fd = self._ser.fileno()
-        wait_s = max(0.0, (self._session.deadline_ns() - time.monotonic_ns()) * 1e-9)
+        deadline = self._session.deadline_ns()
+        wait_s = IDLE_WAIT_S if deadline is None else (deadline - time.monotonic_ns()) * 1e-9
+        wait_s = max(0.0, wait_s)
         ready, _, _ = select.select([fd, self._wake_r], [], [], wait_s)
         if self._wake_r in ready:
             with contextlib.suppress(BlockingIOError):

@@ -14,16 +14,13 @@ pty, on replug.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import os
 import random
-import select
 import signal
 import sys
 import threading
 import time
-import tty
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -53,6 +50,7 @@ from sli.drivers.kobuki.codec import (
 )
 from sli.drivers.kobuki.commands import body_velocity
 from sli.drivers.kobuki.parser import FrameParser, command_parser
+from sli.drivers.pty_device import PtyDevice
 
 MAX_V = 0.7  # m/s, hardware maxima
 MAX_OMEGA = math.pi  # rad/s (180 deg/s)
@@ -88,8 +86,9 @@ class KobukiEmulator:
         encoders: tuple[int, int] = (65500, 10),
         motion: Motion | None = None,
         seed: int = 0,
+        clock: Callable[[], int] = time.monotonic_ns,
     ) -> None:
-        self.link = Path(link) if link is not None else None
+        self._clock = clock
         self.firmware = FirmwareVersion.of(*firmware)
         self.hardware = (
             HardwareVersion(0x010004, 104)
@@ -102,19 +101,14 @@ class KobukiEmulator:
         self.inputs = Inputs()
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._slave_name = ""
+        self._pty = PtyDevice(self, self._lock, link, name="kobuki-emulator", clock=clock)
         self._parser: FrameParser = command_parser()
         self._pending_extras: list[SubPayload] = []
         self._faults: deque[str] = deque()
-        self._requests: deque[tuple[Callable[[], object], threading.Event]] = deque()
-        self._wake_r, self._wake_w = os.pipe()
-        os.set_blocking(self._wake_r, False)
-        os.set_blocking(self._wake_w, False)
-        self._stalled_until = 0.0
+        self._garbage: deque[bytes] = deque()
+        self._stalled_until_ns = 0
+        self._next_tick_ns: int | None = None  # the first poll sends the first frame
+        self._last_tick_ns = 0
         # motion state
         self._ticks = [float(encoders[0]), float(encoders[1])]
         self.x = self.y = self.yaw = 0.0
@@ -127,33 +121,30 @@ class KobukiEmulator:
         # observations for tests and demos
         self.received: deque[tuple[int, SubPayload]] = deque(maxlen=4096)
         self.frames_sent = 0
-        self.bytes_dropped = 0  # the host was not reading (real UARTs lose them too)
 
     # ---------------------------------------------------------------- lifecycle
 
     @property
+    def link(self) -> Path | None:
+        return self._pty.link
+
+    @property
     def port(self) -> str:
-        return str(self.link) if self.link is not None else self._slave_name
+        return self._pty.port
+
+    @property
+    def bytes_dropped(self) -> int:
+        """Bytes lost because the host was not reading (real UARTs lose them too)."""
+        return self._pty.bytes_dropped
 
     def start(self) -> KobukiEmulator:
-        self._plug()
-        self._thread = threading.Thread(target=self._run, name="kobuki-emulator", daemon=True)
-        self._thread.start()
+        """Serve the pty from a thread of its own (without `start`, the emulator is driven
+        in-process through `receive` and `poll`)."""
+        self._pty.start()
         return self
 
     def close(self) -> None:
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        with contextlib.suppress(OSError):
-            os.write(self._wake_w, b"x")
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        with self._lock:
-            self._unplug()
-        os.close(self._wake_r)
-        os.close(self._wake_w)
+        self._pty.close()
 
     def __enter__(self) -> KobukiEmulator:
         return self.start()
@@ -171,7 +162,7 @@ class KobukiEmulator:
     def inject_garbage(self, data: bytes) -> None:
         """Write `data` between two frames."""
         with self._lock:
-            self._write(data)
+            self._garbage.append(bytes(data))
 
     def corrupt_next(self, count: int = 1, kind: str = "checksum") -> None:
         """The next `count` frames go out with a wrong checksum ("checksum") or cut short
@@ -184,37 +175,27 @@ class KobukiEmulator:
     def stall(self, seconds: float) -> None:
         """Stop streaming for `seconds` (commands are still read)."""
         with self._lock:
-            self._stalled_until = time.monotonic() + seconds
+            self._stalled_until_ns = self._clock() + int(seconds * 1e9)
 
     def unplug(self) -> None:
         """The device disappears: the pty closes and the link vanishes (done when this
         returns)."""
         if self.link is None:
             raise RuntimeError("unplug needs a link path (the pty name would change on replug)")
-        self._in_device_thread(self._unplug)
+        self._pty.unplug()
 
     def replug(self) -> None:
-        """The device comes back on a fresh pty behind the same link."""
-        self._in_device_thread(lambda: self._master is None and self._plug())
+        """The device comes back on a fresh pty behind the same link (the same base: its
+        counters ran on meanwhile)."""
+        self._pty.replug(self._new_connection)
 
-    def _in_device_thread(self, action: Callable[[], object]) -> None:
-        """Run `action` on the device thread, between two reads: closing a descriptor the
-        thread is reading could let it read a reused descriptor number."""
-        thread = self._thread
-        if thread is None or not thread.is_alive():
-            with self._lock:
-                action()
-            return
-        done = threading.Event()
-        self._requests.append((action, done))
-        with contextlib.suppress(OSError):
-            os.write(self._wake_w, b"x")
-        done.wait(2.0)
+    def _new_connection(self) -> None:
+        self._parser = command_parser()
 
     @property
     def slave_name(self) -> str:
         """The current pty slave (changes on every replug)."""
-        return self._slave_name
+        return self._pty.slave_name
 
     def power_cycle(self) -> None:
         """Switch the base off and on: it stops, and its counters and gyro start again from 0."""
@@ -226,7 +207,7 @@ class KobukiEmulator:
 
     @property
     def plugged(self) -> bool:
-        return self._master is not None
+        return self._pty.plugged
 
     def commands(self, kind: type[SubPayload] | None = None) -> list[SubPayload]:
         """Commands received so far (of one type if given), oldest first."""
@@ -236,75 +217,35 @@ class KobukiEmulator:
     def commanded_velocity(self) -> tuple[float, float]:
         return body_velocity(self.base_control)
 
-    # ---------------------------------------------------------------- pty
+    # ---------------------------------------------------------------- the device model
+    # (`PtyDevice` calls these with the lock held)
 
-    def _plug(self) -> None:
-        master, slave = os.openpty()
-        tty.setraw(slave)  # no echo, no line discipline before the driver configures the port
-        os.set_blocking(master, False)
-        self._master, self._slave = master, slave
-        self._slave_name = os.ttyname(slave)
-        self._parser = command_parser()
-        if self.link is not None:
-            tmp = self.link.with_name(f".{self.link.name}.{os.getpid()}.tmp")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(self._slave_name)
-            os.replace(tmp, self.link)
+    def receive(self, data: bytes) -> bytes:
+        """Command bytes from the host; answers go out with the next feedback frame."""
+        self._on_bytes(data)
+        return b""
 
-    def _unplug(self) -> None:
-        if self.link is not None and self.link.is_symlink():
-            self.link.unlink()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                os.close(fd)
-        self._master = self._slave = None
+    def poll(self, plugged: bool = True) -> bytes:
+        """Injected garbage, and the feedback frame that is due. An unplugged or stalled base
+        goes on driving with its last command."""
+        now = self._clock()
+        if self._next_tick_ns is None:
+            self._next_tick_ns = self._last_tick_ns = now
+        out = b"".join(self._garbage) if plugged else b""
+        self._garbage.clear()
+        if now >= self._next_tick_ns:
+            self._advance((now - self._last_tick_ns) / 1e9)
+            self._last_tick_ns = now
+            self._next_tick_ns = max(self._next_tick_ns + int(self.period_s * 1e9), now)
+            if plugged and now >= self._stalled_until_ns:
+                out += self._feedback_frame()
+        return out
 
-    def _write(self, data: bytes) -> None:
-        if self._master is None:
-            return
-        try:
-            n = os.write(self._master, data)
-        except BlockingIOError:
-            n = 0
-        self.bytes_dropped += len(data) - n
-
-    # ---------------------------------------------------------------- device loop
-
-    def _run(self) -> None:
-        next_tick = time.monotonic()
-        last = next_tick
-        while not self._stop.is_set():
-            while self._requests:
-                action, done = self._requests.popleft()
-                with self._lock:
-                    action()
-                done.set()
-            master = self._master
-            watch = [self._wake_r] if master is None else [self._wake_r, master]
-            timeout = max(0.0, next_tick - time.monotonic())
-            ready, _, _ = select.select(watch, [], [], timeout)
-            if self._wake_r in ready:
-                with contextlib.suppress(BlockingIOError):
-                    os.read(self._wake_r, 256)
-            data = b""
-            if master is not None and master in ready:
-                with contextlib.suppress(BlockingIOError):
-                    data = os.read(master, 4096)
-            with self._lock:
-                if data:
-                    self._on_bytes(data)
-                now = time.monotonic()
-                if now >= next_tick:
-                    # an unplugged or stalled base goes on driving with its last command
-                    self._advance(now - last)
-                    last = now
-                    next_tick = max(next_tick + self.period_s, now)
-                    if self._master is not None and now >= self._stalled_until:
-                        self._send_feedback()
+    def next_due_ns(self) -> int | None:
+        return self._next_tick_ns
 
     def _on_bytes(self, data: bytes) -> None:
-        stamp = time.monotonic_ns()
+        stamp = self._clock()
         for frame in self._parser.feed(data, stamp):
             for cmd in frame.commands:
                 self.received.append((stamp, cmd))
@@ -383,15 +324,15 @@ class KobukiEmulator:
         a = self.yaw - self._gyro_zero
         return math.atan2(math.sin(a), math.cos(a))
 
-    def _send_feedback(self) -> None:
+    def _feedback_frame(self) -> bytes:
         frame = self._feedback().encode()
         fault = self._faults.popleft() if self._faults else None
         if fault == "checksum":
             frame = frame[:-1] + bytes((frame[-1] ^ 0x5A,))
         elif fault == "truncate":
             frame = frame[: self._rng.randrange(3, len(frame) - 1)]
-        self._write(frame)
         self.frames_sent += 1
+        return frame
 
 
 def _version(text: str) -> tuple[int, int, int]:

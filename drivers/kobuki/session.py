@@ -180,8 +180,11 @@ class KobukiSession:
         self._end()
         return stop
 
-    def deadline_ns(self) -> int:
-        """When the session next needs `feed` to be called even if nothing arrives."""
+    def deadline_ns(self) -> int | None:
+        """When the session next needs `feed` to be called even if nothing arrives (None when
+        it is not running the link: nothing to time)."""
+        if not self.active:
+            return None
         hs = self.handshake
         if hs is not None:
             retry_at = (hs.last_request_ns or hs.started_ns) + self._extra_retry_ns
