@@ -24,7 +24,7 @@ import tty
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, Self
 
 OUTPUT_LIMIT = 1 << 16  # what the device buffers for a host that does not read
 IDLE_WAIT_S = 0.02  # longest wait when the model has nothing due
@@ -210,3 +210,34 @@ class PtyDevice:
                 self._out.clear()
                 return
             del self._out[:n]
+
+
+class PtyEmulator:
+    """What every emulator offers as a device on a pty; a subclass makes `self._pty`."""
+
+    _pty: PtyDevice
+
+    @property
+    def port(self) -> str:
+        """The path to give the driver (the link when one is used)."""
+        return self._pty.port
+
+    @property
+    def slave_name(self) -> str:
+        """The current pty slave (changes on every replug)."""
+        return self._pty.slave_name
+
+    def start(self) -> Self:
+        """Serve the pty from a thread of its own (without `start`, the emulator is driven
+        in-process through `receive` and `poll`)."""
+        self._pty.start()
+        return self
+
+    def close(self) -> None:
+        self._pty.close()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

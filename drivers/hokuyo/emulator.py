@@ -39,7 +39,7 @@ from sli.drivers.hokuyo.scip import (
     scan_data_lines,
     with_checksum,
 )
-from sli.drivers.pty_device import PtyDevice
+from sli.drivers.pty_device import PtyDevice, PtyEmulator
 
 # host ns of step 0 → metres over AMIN..AMAX in the `Scan` convention: +inf = nothing within
 # range, NaN = an invalid reading; each is sent as the model's error code for it
@@ -157,7 +157,7 @@ class _Faults:
     stalled_until_ns: int = 0
 
 
-class HokuyoEmulator:
+class HokuyoEmulator(PtyEmulator):
     """One emulated sensor on a pty. `port` is the path a driver opens (the symlink if `link`
     is given). Start with `start()` (or as a context manager), stop with `close()`."""
 
@@ -191,33 +191,6 @@ class HokuyoEmulator:
         self._power_on()
 
     # --- public API -------------------------------------------------------------------------
-
-    @property
-    def link(self) -> Path | None:
-        return self._pty.link
-
-    @property
-    def port(self) -> str:
-        return self._pty.port
-
-    @property
-    def plugged(self) -> bool:
-        return self._pty.plugged
-
-    def start(self) -> HokuyoEmulator:
-        """Serve the pty from a thread of its own (without `start`, the emulator is driven
-        in-process through `receive` and `poll`)."""
-        self._pty.start()
-        return self
-
-    def close(self) -> None:
-        self._pty.close()
-
-    def __enter__(self) -> HokuyoEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def sensor_ms(self, now_ns: int | None = None) -> int:
         """The sensor's 24-bit millisecond counter at host time `now_ns`."""

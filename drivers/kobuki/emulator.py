@@ -24,7 +24,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 from sli.drivers.kobuki.codec import (
     METRES_PER_TICK,
@@ -50,7 +49,7 @@ from sli.drivers.kobuki.codec import (
 )
 from sli.drivers.kobuki.commands import body_velocity
 from sli.drivers.kobuki.parser import FrameParser, command_parser
-from sli.drivers.pty_device import PtyDevice
+from sli.drivers.pty_device import PtyDevice, PtyEmulator
 
 MAX_V = 0.7  # m/s, hardware maxima
 MAX_OMEGA = math.pi  # rad/s (180 deg/s)
@@ -71,7 +70,7 @@ class Inputs:
     buttons: int = 0
 
 
-class KobukiEmulator:
+class KobukiEmulator(PtyEmulator):
     """Emulated base. `port` is the path to give the driver (the link when one is used)."""
 
     def __init__(
@@ -122,36 +121,6 @@ class KobukiEmulator:
         self.received: deque[tuple[int, SubPayload]] = deque(maxlen=4096)
         self.frames_sent = 0
 
-    # ---------------------------------------------------------------- lifecycle
-
-    @property
-    def link(self) -> Path | None:
-        return self._pty.link
-
-    @property
-    def port(self) -> str:
-        return self._pty.port
-
-    @property
-    def bytes_dropped(self) -> int:
-        """Bytes lost because the host was not reading (real UARTs lose them too)."""
-        return self._pty.bytes_dropped
-
-    def start(self) -> KobukiEmulator:
-        """Serve the pty from a thread of its own (without `start`, the emulator is driven
-        in-process through `receive` and `poll`)."""
-        self._pty.start()
-        return self
-
-    def close(self) -> None:
-        self._pty.close()
-
-    def __enter__(self) -> KobukiEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     # ---------------------------------------------------------------- script and faults
 
     def set_inputs(self, **values: float | int) -> None:
@@ -180,7 +149,7 @@ class KobukiEmulator:
     def unplug(self) -> None:
         """The device disappears: the pty closes and the link vanishes (done when this
         returns)."""
-        if self.link is None:
+        if self._pty.link is None:
             raise RuntimeError("unplug needs a link path (the pty name would change on replug)")
         self._pty.unplug()
 
@@ -192,11 +161,6 @@ class KobukiEmulator:
     def _new_connection(self) -> None:
         self._parser = command_parser()
 
-    @property
-    def slave_name(self) -> str:
-        """The current pty slave (changes on every replug)."""
-        return self._pty.slave_name
-
     def power_cycle(self) -> None:
         """Switch the base off and on: it stops, and its counters and gyro start again from 0."""
         with self._lock:
@@ -204,10 +168,6 @@ class KobukiEmulator:
             self._ticks = [0.0, 0.0]
             self._gyro_zero = self.yaw
             self._clock_ms = 0.0
-
-    @property
-    def plugged(self) -> bool:
-        return self._pty.plugged
 
     def commands(self, kind: type[SubPayload] | None = None) -> list[SubPayload]:
         """Commands received so far (of one type if given), oldest first."""
