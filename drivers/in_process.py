@@ -82,20 +82,22 @@ class InProcessLink:
         """The host opens the port: the session starts its set-up."""
         self._deliver(self.session.open(self.clock()))
 
-    def step(self) -> None:
-        """Move the clock to the next moment something is due, and let both sides act."""
+    def step(self, until_ns: int | None = None) -> None:
+        """Move the clock to the next moment something is due (never past `until_ns`), and let
+        both sides act."""
         now = self.clock()
         due = [now + self._read_period_ns, self.device.next_due_ns(), self.session.deadline_ns()]
-        self.clock.now_ns = max(min(t for t in due if t is not None), now + 1)
+        self.clock.now_ns = max(min(t for t in [*due, until_ns] if t is not None), now + 1)
         data = self.device.poll(self.plugged)
         if data:
             self.wire.append(("rx", self.clock(), data))
         self._deliver(self.session.feed(data, self.clock()))
 
     def run_for(self, seconds: float) -> None:
+        """Step until exactly `seconds` of virtual time have passed."""
         end = self.clock() + int(seconds * 1e9)
         while self.clock() < end:
-            self.step()
+            self.step(end)
 
     def run_until(self, condition: Callable[[], object], timeout_s: float) -> float:
         """Step until `condition()` holds; the virtual seconds it took. AssertionError (with

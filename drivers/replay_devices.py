@@ -89,11 +89,12 @@ class HokuyoReplay:
             self.scans += len(scans)
 
     def status(self, now_ns: int) -> DeviceStatus:
+        """Connected as the live driver reports it: streaming and not silent."""
         session = self._session
-        fresh = self.scan is not None and now_ns - self.scan.stamp_ns <= session.stall_timeout_ns
         g = session.geometry
         model = g.model if g and g.model else "laser"
-        return DeviceStatus(self.name, session.stream is not None and fresh, f"replay: {model}")
+        streaming = session.stream is not None and not session.silent(now_ns)
+        return DeviceStatus(self.name, streaming, f"replay: {model}")
 
     def errors(self) -> dict[str, int]:
         """The reply parser's counts and the replies that did not answer their request."""

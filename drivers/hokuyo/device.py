@@ -19,7 +19,12 @@ from dataclasses import dataclass, field
 import serial
 
 from sli.drivers.base import DeviceStatus, Scan
-from sli.drivers.hokuyo.session import ScipOutput, ScipSession, SensorInfo
+from sli.drivers.hokuyo.session import (
+    SILENT_AFTER_PERIODS,
+    ScipOutput,
+    ScipSession,
+    SensorInfo,
+)
 
 RawTap = Callable[[str, int, bytes], None]  # ("rx" | "tx", host monotonic ns, bytes)
 
@@ -47,6 +52,7 @@ class HokuyoStatus:
     last_scan_ns: int | None  # host stamp of the newest scan
     errors: dict[str, int] = field(default_factory=dict)
     detail: str = ""  # last fault, one line
+    silent: bool = False  # streaming, but no scan for the last few scan periods
 
 
 class HokuyoDevice:
@@ -147,26 +153,32 @@ class HokuyoDevice:
             recent = sum(1 for t in self._recent if now - t <= 1_000_000_000)
             errors = {**self._session.errors(), **self._counts}
             info, latest = self._session.info, self._latest
+            streaming = self._state == "streaming"
             return HokuyoStatus(
                 port=self.port,
                 state=self._state,
                 connected=self._serial is not None,
-                streaming=self._state == "streaming",
+                streaming=streaming,
                 model=info.geometry.model if info else "",
                 scans=self._scans,
                 scans_per_s=float(recent),
                 last_scan_ns=latest.stamp_ns if latest else None,
                 errors=errors,
                 detail=self._detail,
+                silent=streaming and self._session.silent(now),
             )
 
     def device_status(self) -> DeviceStatus:
-        """Link health in the shape `Robot.devices()` reports it."""
+        """Link health in the shape `Robot.devices()` reports it: connected while it streams
+        and is not silent (a few scan periods without a scan, long before the stall recovery
+        starts), so that the robot stops for a sensor gone quiet within 100 ms at 40 Hz."""
         s = self.status()
         detail = f"{s.state}, {s.scans_per_s:.0f} scans/s"
+        if s.silent:
+            detail += f"; no scan for {SILENT_AFTER_PERIODS} scan periods"
         if s.detail:
             detail += f"; {s.detail}"
-        return DeviceStatus(self.name, s.streaming, detail)
+        return DeviceStatus(self.name, s.streaming and not s.silent, detail)
 
     # --- worker -----------------------------------------------------------------------------
 

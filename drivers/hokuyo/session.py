@@ -55,6 +55,10 @@ GOODBYE = b"QT" + LF  # leaves the sensor idle with its laser off
 MAX_HANDSHAKE_TRIES = 5
 DRAIN_QT_INTERVAL_NS = 500_000_000  # QT again while data keeps coming (one may have been lost)
 DRAIN_LIMIT_NS = 3_000_000_000  # a sensor that talks on for longer than this will not stop
+# Scans missed in a row before a streaming sensor counts as silent: 75 ms at the UTM-30LX's 40 Hz,
+# so that the robot is stopped within 100 ms; 0.3 s at the URG-04LX's 10 Hz, whose scans are
+# already 0.1 s old when they arrive. Two missed scans leave room for a late read.
+SILENT_AFTER_PERIODS = 3
 
 # What a scan reply was to the session: published, dropped as not answering the request, or
 # dropped for want of geometry or clock (a recording that starts mid-stream); else "other".
@@ -140,6 +144,7 @@ class ScipSession:
         self.state = "idle"  # "idle" | "connecting" | "streaming" | "gave_up"
         self.detail = ""  # the last fault, one line
         self.rx_bytes = 0
+        self.last_scan_received_ns: int | None = None  # host time the newest scan was read
         # the exchange as read from both directions (active and passive alike)
         self.geometry: ScanGeometry | None = None
         self.parameters: dict[str, str] = {}
@@ -217,6 +222,15 @@ class ScipSession:
         default = max(0.25, 5 * g.scan_period_s) if g is not None else 0.25
         return int(1e9 * (self._stall_timeout_s or default))
 
+    def silent(self, now_ns: int) -> bool:
+        """No scan read for `SILENT_AFTER_PERIODS` scan periods by `now_ns` (or none yet). A
+        stall recovery waits longer (`stall_timeout_ns`), but a robot must not drive blind
+        meanwhile: a silent sensor counts as down."""
+        last, g = self.last_scan_received_ns, self.geometry
+        if last is None or g is None:
+            return True
+        return now_ns - last > SILENT_AFTER_PERIODS * g.scan_period_s * 1e9
+
     def errors(self) -> dict[str, int]:
         """Parser counts, garbage bytes and the session's own counts."""
         errors = {kind: self.parser.errors[kind] for kind in ERROR_KINDS}
@@ -293,6 +307,7 @@ class ScipSession:
             self.state, self.detail = "streaming", ""
             self._out.events.append(ScipEvent("streaming"))
         self._out.scans.append(scan)
+        self.last_scan_received_ns = received_ns
         return SCAN
 
     # --- the active procedure (a generator: each `yield` waits for the next input) -------------

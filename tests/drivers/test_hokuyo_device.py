@@ -10,6 +10,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from zenoh_loopback import wait_for
 
 from sli.drivers.base import Scan
 from sli.drivers.hokuyo.decode import decode_bytes
@@ -169,6 +170,19 @@ def test_stall_ages_the_scan_then_streaming_recovers(rig):
     assert scan is not None
     assert time.monotonic_ns() - returned < 2_000_000_000
     assert device.status().errors["reconnects"] >= 1  # consecutive failures: port reopened
+
+
+def test_a_silent_sensor_is_down_long_before_the_stall_recovery(rig):
+    emulator, device = rig(device={"stall_timeout_s": 5.0})  # no recovery during the test
+    assert device.wait_streaming(5.0)
+    assert device.device_status().connected
+    emulator.stall(2.0)
+    assert wait_for(lambda: not device.device_status().connected, 1.5), device.status()
+    status = device.status()
+    assert status.state == "streaming" and status.silent  # down for silence, not a fault
+    assert "no scan for 3 scan periods" in device.device_status().detail
+    assert wait_for(lambda: device.device_status().connected, 5.0), device.status()
+    assert device.status().errors["stalls"] == device.status().errors["recoveries"] == 0
 
 
 @pytest.mark.parametrize("model", MODELS)

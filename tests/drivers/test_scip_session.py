@@ -97,3 +97,32 @@ def test_a_passive_session_on_the_recorded_bytes_publishes_the_same_scans():
     assert [s.stamp_ns for s in replayed] == [s.stamp_ns for s in link.scans]
     for ours, theirs in zip(replayed, link.scans, strict=True):
         np.testing.assert_array_equal(ours.ranges, theirs.ranges)
+
+
+LOOP_PERIOD_S = 1 / 60  # the runtime's tick: it reads the laser's status this often
+
+
+def loop_ticks(link: InProcessLink, seconds: float):
+    """The virtual instants at which a 60 Hz loop would ask for the laser's status."""
+    end = link.clock() + int(seconds * 1e9)
+    while link.clock() < end:
+        link.run_for(LOOP_PERIOD_S)
+        yield link.clock()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_sensor_gone_quiet_is_silent_at_the_first_tick_past_three_scan_periods(model):
+    link, emulator = link_to(model)
+    link.run_until(lambda: link.scans, timeout_s=5.0)
+    session = link.session
+    assert not any(session.silent(now) for now in loop_ticks(link, 2.0))  # scans come on time
+    emulator.stall(2.0)
+    last_scan = session.last_scan_received_ns
+    assert last_scan is not None
+    silent_at = next(now for now in loop_ticks(link, 2.0) if session.silent(now))
+    blind_s = (silent_at - last_scan) / 1e9
+    period = emulator.geometry.scan_period_s
+    assert 3 * period < blind_s <= 3 * period + LOOP_PERIOD_S
+    if model == "UTM-30LX":
+        assert blind_s <= 0.1  # the loop stops the robot at this tick
+    assert session.state == "streaming" and session.errors()["stalls"] == 0  # no recovery yet

@@ -1,8 +1,9 @@
 """Laser faults while `sli-runtime --robot kobuki` drives the digital twin.
 
 Latencies are measured on the base-control frames the emulated Kobuki received (host stamps):
-- stall: the runtime stops when the newest scan is older than the 0.2 s scan timeout; the zero
-  command must come within 100 ms of that moment (the newest scan's step-0 time + 0.2 s);
+- stall: the driver reports the laser down once three scan periods pass without a scan (75 ms
+  at 40 Hz), long before the 0.2 s scan timeout; the zero command must come within 100 ms of
+  the moment the sensor went silent;
 - unplug: zero within 100 ms of the port vanishing; after replug the driver reconnects and the
   robot drives again within 2 s.
 """
@@ -15,7 +16,6 @@ from e2e_emulated import open_field_twin, report, runtime_on_twin, settled_base_
 
 from sli.drivers.kobuki.codec import BaseControl
 
-SCAN_TIMEOUT_S = 0.2  # the supervisor's default, the runtime runs with it
 STOP_WITHIN_S = 0.1
 DRIVE_AGAIN_WITHIN_S = 2.0
 
@@ -29,12 +29,11 @@ def test_laser_stall_and_unplug_stop_the_base_and_it_recovers(tmp_path):
         # --- stall: the sensor goes silent for 1 s
         stall_at = time.monotonic_ns()
         laser.stall(1.0)
-        newest = laser.scans[-1]  # the last scan that went out before the stall
-        stale_at = newest.step0_ns + int(SCAN_TIMEOUT_S * 1e9)
         zero = run.latency_to(stall_at, moving=False, timeout=2.0)
-        after_stale = zero - (stale_at - stall_at) / 1e9
-        report("laser stall: zero command after the scan went stale", after_stale)
-        assert -0.01 <= after_stale <= STOP_WITHIN_S
+        report("laser stall: zero command after the sensor went silent", zero)
+        assert zero <= STOP_WITHIN_S
+        reason = "device_disconnected:hokuyo"
+        wait_for(lambda: run.stop_events("stop_started", reason), 2, "device_disconnected")
         wait_for(lambda: run.stop_events("stop_started", "scan_stale"), 2, "scan_stale event")
         stall_end = stall_at + 1_000_000_000
         wait_for(lambda: time.monotonic_ns() > stall_end, 2, "the end of the stall")
@@ -44,13 +43,14 @@ def test_laser_stall_and_unplug_stop_the_base_and_it_recovers(tmp_path):
 
         # --- unplug for 1 s, then replug
         run.wait_driving(timeout=5)
+        started = len(run.stop_events("stop_started", reason))  # the stall's stops so far
+        cleared = len(run.stop_events("stop_cleared", reason))
         unplug_at = time.monotonic_ns()
         laser.unplug()
         zero = run.latency_to(unplug_at, moving=False, timeout=2.0)
         report("laser unplug: zero command after the port vanished", zero)
         assert zero <= STOP_WITHIN_S
-        reason = "device_disconnected:hokuyo"
-        wait_for(lambda: run.stop_events("stop_started", reason), 2, "device_disconnected")
+        wait_for(lambda: len(run.stop_events("stop_started", reason)) > started, 2, "a stop")
         time.sleep(1.0)
         assert not any(c.speed for t, c in run.base_commands() if t > unplug_at + 0.1e9)
         replug_at = time.monotonic_ns()
@@ -61,7 +61,7 @@ def test_laser_stall_and_unplug_stop_the_base_and_it_recovers(tmp_path):
         again = run.latency_to(replug_at, moving=True, timeout=5.0)
         report("laser replug: driving again", again)
         assert again <= DRIVE_AGAIN_WITHIN_S
-        wait_for(lambda: run.stop_events("stop_cleared", reason), 2, "the stop to clear")
+        wait_for(lambda: len(run.stop_events("stop_cleared", reason)) > cleared, 2, "a clear")
 
         code, err = run.terminate()
         assert code == 0, err
