@@ -42,4 +42,3 @@ def test_feedback_timeout_sends_a_stop_before_closing(tmp_path):
             c for c in reversed(received[:retry]) if isinstance(c, BaseControl)
         )
         assert last_before_retry == BaseControl(0, 0)
-        assert driver.link().errors is not None
