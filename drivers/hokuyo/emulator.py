@@ -107,7 +107,7 @@ MODELS: dict[str, ModelSpec] = {
         },
         boots_scip1=True,
         # Its code table has no "no object" (the driver reads every code as NaN); 0 ("possibly
-        # at 22 m") is the commonest code in the real capture in ../shared/data/hokuyo.
+        # at 22 m") is the commonest code in the real capture in tests/data/real/hokuyo.
         no_echo_code=0,
         too_near_code=6,
         invalid_code=10,  # "others"
