@@ -29,6 +29,7 @@ from sli.runtime.telemetry_payloads import (
     EVENT_SCHEMA,
     HEADER_KEYS,
     MAPS_SCHEMA,
+    MAX_REASON_CHARS,
     SCAN_SCHEMA,
     STATE_SCHEMA,
     STATS_SCHEMA,
@@ -49,12 +50,14 @@ DEFAULT_STATE_HZ = 30.0
 DEFAULT_SCAN_HZ = 5.0
 DEFAULT_MAPS_HZ = 2.0
 DEFAULT_STATS_HZ = 1.0
-REJECTION_EVENTS_HZ = 2.0  # per input: a flood of bad inputs must not become a flood of events
+# Per input: a flood of inputs must not become a flood of events. E-stop messages may come in
+# short bursts from a person (stop, release, stop), so that input reports a few at once.
+INPUT_EVENTS_HZ = 2.0
+INPUT_EVENT_BURST = {"estop": 5, "goal": 1, "pedestrians": 1}
 
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_.-]+")
 _PUBLISHED = ("state", "scan", "maps", "stats", "events")
 _INPUTS = ("estop", "goal", "pedestrians")
-_REFUSABLE = ("goal", "pedestrians")
 
 
 def check_robot_id(robot_id: str) -> str:
@@ -94,6 +97,33 @@ class RateLimiter:
         next_ns = now_ns if self._next_ns is None else self._next_ns
         self._next_ns = max(next_ns + self.period_ns, now_ns + self.period_ns - slack)
         return True
+
+
+class EventBudget:
+    """A token bucket: up to `burst` admissions at once, refilled at `hz` per second, and a
+    count of the calls it refused since the last admission. Thread-safe."""
+
+    def __init__(self, hz: float, burst: int) -> None:
+        self._period_ns = round(1e9 / hz)
+        self._burst = burst
+        self._tokens = float(burst)
+        self._last_ns: int | None = None
+        self._refused = 0
+        self._lock = threading.Lock()
+
+    def admit(self, now_ns: int) -> int | None:
+        """None when refused; else how many calls were refused since the last admission."""
+        with self._lock:
+            if self._last_ns is not None:
+                elapsed = max(0, now_ns - self._last_ns)
+                self._tokens = min(self._burst, self._tokens + elapsed / self._period_ns)
+            self._last_ns = now_ns
+            if self._tokens < 1.0:
+                self._refused += 1
+                return None
+            self._tokens -= 1.0
+            refused, self._refused = self._refused, 0
+            return refused
 
 
 class _Topic:
@@ -170,10 +200,10 @@ class Telemetry:
         self._estop_reason = ""
         self._estop_unseen = False  # a stop that the loop has not read yet
         self._estop_clear: str | None = None  # a clear request waiting for that read
-        # E-stop messages are never rejected (see _on_estop), goals and tracks can be.
-        self._rejections = {name: RateLimiter(REJECTION_EVENTS_HZ) for name in _REFUSABLE}
-        self._suppressed = dict.fromkeys(_REFUSABLE, 0)
-        self._rejection_lock = threading.Lock()
+        self._input_keys = {name: topic_key(robot_id, name) for name in _INPUTS}
+        self._input_events = {
+            name: EventBudget(INPUT_EVENTS_HZ, INPUT_EVENT_BURST[name]) for name in _INPUTS
+        }
 
         try:
             self._topics = {
@@ -183,7 +213,7 @@ class Telemetry:
                 for name in _PUBLISHED
             }
             self._entities += [
-                session.declare_subscriber(topic_key(robot_id, name), getattr(self, f"_on_{name}"))
+                session.declare_subscriber(self._input_keys[name], getattr(self, f"_on_{name}"))
                 for name in _INPUTS
             ]
             self._entities.append(
@@ -316,12 +346,18 @@ class Telemetry:
 
     # ---- inputs (zenoh threads) -----------------------------------------------------------
 
+    # Zenoh delivers a put on any key expression that covers an input key (`sli/<id>/*`,
+    # `sli/**`, `sli/<id>/go$*`, ...) to that input's subscriber, and an ACL rule written for the
+    # exact key does not match it: such samples are refused here, whoever sent them.
+
     def _on_estop(self, sample: zenoh.Sample) -> None:
+        if self._foreign_key("estop", sample):
+            return
         # Fail safe: anything on the e-stop key that is not a well-formed clear is a stop.
         try:
             stop, reason = parse_estop(_payload(sample))
-        except PayloadError as err:
-            stop, reason = True, f"malformed e-stop ({err})"
+        except Exception as err:  # whatever the parser raises, the robot stops
+            stop, reason = True, f"malformed e-stop ({_one_line(err)})"
         with self._estop_lock:
             if stop:
                 self._estop_active, self._estop_reason = True, reason or "remote e-stop"
@@ -329,32 +365,46 @@ class Telemetry:
                 self._estop_clear = None
             elif self._estop_active:
                 self._estop_clear = reason
-        self.event("estop", stop=stop, reason=reason, source="zenoh")
+        suppressed = self._input_events["estop"].admit(time.monotonic_ns())
+        if suppressed is not None:
+            self.event("estop", stop=stop, reason=reason, source="zenoh", suppressed=suppressed)
 
     def _on_goal(self, sample: zenoh.Sample) -> None:
+        if self._foreign_key("goal", sample):
+            return
         if not self.accept_goals:
             self._reject("goal", "goals over zenoh are off (sli-runtime --accept-goals)")
             return
         try:
             goal = parse_goal(_payload(sample))
-        except PayloadError as err:
-            self._reject("goal", str(err))
+        except Exception as err:  # a refused goal is reported, never a dead callback
+            self._reject("goal", _one_line(err))
             return
         self._goals.append(goal)
 
     def _on_pedestrians(self, sample: zenoh.Sample) -> None:
+        if self._foreign_key("pedestrians", sample):
+            return
         arrival_ns = self._clock()
         try:
             self._tracks = parse_pedestrians(_payload(sample), arrival_ns)
-        except PayloadError as err:
-            self._reject("pedestrians", str(err))
+        except Exception as err:
+            self._reject("pedestrians", _one_line(err))
+
+    def _foreign_key(self, name: str, sample: zenoh.Sample) -> bool:
+        """True (and reported) when `sample` was put on another key expression than the
+        input's own."""
+        key = str(sample.key_expr)
+        if key == self._input_keys[name]:
+            return False
+        shown = key if len(key) <= 80 else f"{key[:80]}..."
+        self._reject(name, f"key expression {shown} is not the input's own key")
+        return True
 
     def _reject(self, name: str, reason: str) -> None:
-        with self._rejection_lock:
-            if not self._rejections[name].due(time.monotonic_ns()):
-                self._suppressed[name] += 1
-                return
-            suppressed, self._suppressed[name] = self._suppressed[name], 0
+        suppressed = self._input_events[name].admit(time.monotonic_ns())
+        if suppressed is None:
+            return
         kind = "goal_rejected" if name == "goal" else "input_rejected"
         self.event(kind, input=name, reason=reason, source="zenoh", suppressed=suppressed)
 
@@ -405,6 +455,14 @@ class Telemetry:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
+
+
+def _one_line(err: Exception) -> str:
+    """A refusal's reason: the parser's own message, or for anything it did not foresee the
+    exception's type too; one line, bounded."""
+    text = str(err) if isinstance(err, PayloadError) else f"{type(err).__name__}: {err}"
+    text = " ".join(text.split())
+    return text if len(text) <= MAX_REASON_CHARS else f"{text[: MAX_REASON_CHARS - 3]}..."
 
 
 def _payload(sample: zenoh.Sample) -> bytes:

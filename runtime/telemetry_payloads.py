@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -37,6 +38,11 @@ MAX_COORDINATE = 1.0e4  # m from the odometry origin
 MAX_PEDESTRIAN_SPEED = 10.0  # m/s
 MAX_TRACK_AGE = 10.0  # s
 MAX_REASON_CHARS = 200
+# Checked before or while parsing, so that no input reaches Python's own limits (recursion,
+# 4300-digit integers) or turns into an infinite float: the deepest valid input (tracks) nests
+# 3 levels, and a double needs 17 significant digits.
+MAX_NESTING = 8
+MAX_NUMBER_CHARS = 40
 
 SCAN_RANGE_ENCODING = "u16le_mm_b64"  # uint16 millimetres, 0 = no return
 MAPS_CHANNELS = ("sensor", "ped_occupancy", "ped_vx", "ped_vy")
@@ -229,11 +235,53 @@ def _reject_constant(name: str) -> float:
     raise PayloadError(f"{name} is not a number JSON allows")
 
 
+def _check_number_length(text: str) -> None:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise PayloadError(f"a number of {len(text)} characters exceeds {MAX_NUMBER_CHARS}")
+
+
+def _parse_int(text: str) -> int:
+    _check_number_length(text)
+    return int(text)
+
+
+def _parse_float(text: str) -> float:
+    _check_number_length(text)
+    value = float(text)
+    if not math.isfinite(value):
+        raise PayloadError(f"{text} is not finite as a double")
+    return value
+
+
+# A JSON string: what lies inside one is not structure.
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_OPENING = np.zeros(256, np.int8)
+_OPENING[[ord("["), ord("{")]] = 1
+_OPENING[[ord("]"), ord("}")]] = -1
+
+
+def nesting_depth(payload: bytes) -> int:
+    """How deep arrays and objects nest in `payload`, without parsing it (vectorised: a
+    megabyte of brackets costs milliseconds, not Python's recursion limit)."""
+    structure = np.frombuffer(_JSON_STRING.sub(b"", payload), np.uint8)
+    if structure.size == 0:
+        return 0
+    return int(np.cumsum(_OPENING[structure], dtype=np.int64).max(initial=0))
+
+
 def _load_object(payload: bytes, limit: int) -> dict[str, Any]:
     if len(payload) > limit:
         raise PayloadError(f"payload of {len(payload)} bytes exceeds {limit}")
+    depth = nesting_depth(payload)
+    if depth > MAX_NESTING:
+        raise PayloadError(f"nesting depth {depth} exceeds {MAX_NESTING}")
     try:
-        value = json.loads(payload, parse_constant=_reject_constant)
+        value = json.loads(
+            payload,
+            parse_constant=_reject_constant,
+            parse_int=_parse_int,
+            parse_float=_parse_float,
+        )
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise PayloadError(f"not JSON: {err}") from None
     if not isinstance(value, dict):

@@ -61,6 +61,14 @@ def wait_for(predicate: Callable[[], object], timeout: float = 5.0) -> bool:
     return True
 
 
+def handled(session: zenoh.Session, robot_id: str) -> bool:
+    """Ask robot `robot_id` for its status from `session`; True once it answered. One link
+    carries both in order, so whatever `session` sent the robot before has been handled by
+    then: a test waits on this, not a fixed sleep, before it checks that something was not
+    taken."""
+    return any(reply.ok is not None for reply in session.get(f"sli/{robot_id}/status"))
+
+
 class Collector:
     """A subscriber callback that keeps decoded JSON messages (and their samples' QoS)."""
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from locations import ROOT
-from zenoh_loopback import Collector, connected, loopback_endpoint, wait_for
+from zenoh_loopback import Collector, connected, handled, loopback_endpoint, wait_for
 
 from sli.runtime.telemetry import Telemetry
 from sli.runtime.zenoh_session import (
@@ -137,6 +137,20 @@ def put_inputs(session: zenoh.Session, x: float) -> None:
         publisher.undeclare()
 
 
+# Key expressions that cover an input key: zenoh delivers a put on any of them to the input's
+# subscriber, so neither the ACL nor the runtime may treat them as the input.
+COVERING_KEYS = ("sli/tb2/go$*", "sli/tb2/est$*", "sli/tb2/*", "sli/**", "**")
+
+
+def put_covering(session: zenoh.Session, payload: dict) -> None:
+    """`payload` on every covering key expression, sent where zenoh would route it."""
+    for key in COVERING_KEYS:
+        publisher = session.declare_publisher(key)
+        wait_for(lambda p=publisher: p.matching_status.matching, timeout=1.0)
+        publisher.put(json.dumps(payload))
+        publisher.undeclare()
+
+
 def assert_only_the_operator_moves_the_robot(
     robot: zenoh.Session, operator: zenoh.Session, stranger: zenoh.Session
 ) -> None:
@@ -144,9 +158,15 @@ def assert_only_the_operator_moves_the_robot(
         states = Collector()
         _sub = stranger.declare_subscriber("sli/tb2/state", states)
         assert wait_for(lambda: tel.listening("state"))
+        # What reaches the robot's session at all, before the runtime's own key check.
+        reached = Collector()
+        _raw = robot.declare_subscriber("sli/tb2/goal", reached)
 
         put_inputs(stranger, 13.0)
-        time.sleep(0.5)
+        put_covering(stranger, {"x": 13.0, "y": 0.0})
+        put_covering(stranger, {"stop": True, "reason": "stranger"})
+        assert handled(stranger, "tb2")
+        assert reached.messages == []  # the ACL itself dropped them
         assert tel.take_goal() is None
         assert tel.estop() == (False, "")
         assert tel.latest_tracks() is None
@@ -156,14 +176,27 @@ def assert_only_the_operator_moves_the_robot(
         assert wait_for(lambda: tel.estop() == (True, "from 7.0"))
         assert tel.take_goal() == (7.0, 0.0, None)
 
+        # A covering put releases nothing and sets no goal, the operator's included.
+        for sender in (stranger, operator):
+            put_covering(sender, {"stop": False, "reason": "released"})
+            put_covering(sender, {"x": 13.0, "y": 0.0})
+        assert handled(stranger, "tb2") and handled(operator, "tb2")
+        assert tel.estop() == (True, "from 7.0")
+        assert tel.take_goal() is None
+
         # Telemetry still flows to everyone, the stranger included.
         now = time.monotonic_ns()
         assert tel.publish_state(
             now, odom=None, command=(0.0, 0.0), beep=False, beep_prob=None,
             goal=None, safety="estop", reasons=["remote e-stop"],
         )  # fmt: skip
-        assert wait_for(lambda: states.messages)
-        assert states.messages[0]["safety"]["state"] == "estop"
+
+        # (the covering puts reached the stranger's own subscriber as well)
+        def published() -> list[dict]:
+            return [m for m in states.messages if m.get("schema") == "sli.state/1"]
+
+        assert wait_for(published)
+        assert published()[0]["safety"]["state"] == "estop"
 
 
 def test_documented_acl_lets_only_the_operator_zid_send_inputs(tmp_path):
