@@ -27,6 +27,7 @@ from sli.runtime.interaction import Interaction, parse_interaction
 SLI = parse_interaction("sli")
 DEFAULT_INTERVAL_S = 0.4
 BEEP_DURATION_S = 0.5  # s that one beep start sounds for on the simulated robot
+MAX_INTERVAL_S = 60.0  # a robot that may beep less than once a minute does not warn anybody
 
 
 class BeepArbiter:
@@ -37,10 +38,12 @@ class BeepArbiter:
         min_interval_s: float = DEFAULT_INTERVAL_S,
         interaction: Interaction = SLI,
     ) -> None:
+        if not 0.0 <= threshold <= 1.0:  # also refuses nan: a probability never crosses it
+            raise ValueError(f"threshold must be a probability in [0, 1], got {threshold:g}")
         if not 0.0 <= hysteresis <= threshold:
             raise ValueError("hysteresis must be between 0 and the threshold")
-        if not min_interval_s >= 0.0:  # also refuses nan
-            raise ValueError("min_interval_s must be a number >= 0")
+        if not 0.0 <= min_interval_s <= MAX_INTERVAL_S:  # also refuses nan and inf
+            raise ValueError(f"min_interval_s must be in [0, {MAX_INTERVAL_S:g}] s")
         self.threshold = threshold
         self.hysteresis = hysteresis
         self.min_interval_ns = round(min_interval_s * 1e9)

@@ -24,7 +24,9 @@ from typing import Any
 from sli.drivers.base import Robot, RobotError
 from sli.drivers.recording import Recorder
 from sli.drivers.recording_format import RecordingError
-from sli.runtime.arbiter import DEFAULT_INTERVAL_S, BeepArbiter
+from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
+from sli.options.parser import OneLineParser
+from sli.runtime.arbiter import DEFAULT_INTERVAL_S, MAX_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
@@ -34,6 +36,7 @@ from sli.runtime.recording import RunRecorder
 from sli.runtime.safety import SafetyConfig, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.telemetry import Telemetry, check_robot_id
+from sli.runtime.telemetry_payloads import MAX_COORDINATE
 from sli.runtime.timing import RealClock, VirtualClock
 from sli.runtime.zenoh_session import (
     ZenohConfigError,
@@ -45,6 +48,9 @@ from sli.runtime.zenoh_session import (
 ROBOTS = ("sim", "kobuki", "replay")
 SHUTDOWN_LINGER_S = 0.2
 SCENARIOS = ("random", "circular", "replay")
+MAX_RATE_HZ = 1000.0
+MAX_EPISODES = 10**9
+MAX_CPU = 4095  # CPU numbers of the largest machines; beyond it a number is a typo
 
 
 class UsageError(Exception):
@@ -56,7 +62,7 @@ def bundled_model() -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="sli-runtime",
         description="Run the SLI navigation policy (ONNX) in a fixed-rate loop on a robot: "
         "observation, policy, beep arbiter, safety supervisor, zenoh telemetry.",
@@ -65,10 +71,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--model", type=Path, help="ONNX policy exported by sli-export (default: bundled model)"
     )
-    p.add_argument("--rate", type=float, default=60.0, help="loop rate in Hz (default: 60)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--rate",
+        type=real(0, MAX_RATE_HZ, above=True, unit="Hz"),
+        default=60.0,
+        help="loop rate in Hz, at most 1000 (default: 60)",
+    )
+    p.add_argument(
+        "--duration",
+        type=real(0, MAX_DURATION_S, above=True, unit="s"),
+        metavar="S",
+        help="stop after S seconds (at most a year)",
+    )
     p.add_argument("--realtime", action="store_true", help="SCHED_FIFO and CPU pinning if allowed")
-    p.add_argument("--cpu", type=int, help="CPU to pin the loop to with --realtime (default: last)")
+    p.add_argument(
+        "--cpu",
+        type=integer(0, MAX_CPU),
+        help="CPU to pin the loop to with --realtime (default: last)",
+    )
     p.add_argument("--stats-json", type=Path, metavar="FILE", help="write timing and outcomes")
     p.add_argument(
         "--record",
@@ -86,8 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="pedestrian trajectories (ETH/UCY `frame id x y`) for --scenario replay",
     )
-    sim.add_argument("--episodes", type=int, metavar="N", help="stop after N episodes")
-    sim.add_argument("--seed", type=int, default=0, help="first episode's seed (then +1 each)")
+    sim.add_argument(
+        "--episodes", type=integer(1, MAX_EPISODES), metavar="N", help="stop after N episodes"
+    )
+    sim.add_argument(
+        "--seed",
+        type=integer(0, SEED_MAX),
+        default=0,
+        help="first episode's seed (then +1 each)",
+    )
     sim.add_argument(
         "--fast", action="store_true", help="simulated or replayed time, as fast as possible"
     )
@@ -98,16 +125,26 @@ def build_parser() -> argparse.ArgumentParser:
     nav = p.add_argument_group("navigation")
     nav.add_argument("--goal", metavar="X,Y[,YAW]", help="goal in the odometry frame (m, rad)")
     nav.add_argument("--accept-goals", action="store_true", help="accept goals on sli/<id>/goal")
-    nav.add_argument("--max-goal-distance", type=float, default=DEFAULT_MAX_DISTANCE, metavar="M")
+    nav.add_argument(
+        "--max-goal-distance",
+        type=real(0, MAX_COORDINATE, above=True, unit="m"),
+        default=DEFAULT_MAX_DISTANCE,
+        metavar="M",
+    )
     nav.add_argument(
         "--interaction",
         default="sli",
         help="when to beep: sli (the model), sli:D (the model, while somebody is within D m), "
         "fd:D, fdv:D,V or none (default: sli)",
     )
-    nav.add_argument("--beep-threshold", type=float, default=0.5)
-    nav.add_argument("--beep-hysteresis", type=float, default=0.1)
-    nav.add_argument("--beep-interval", type=float, default=DEFAULT_INTERVAL_S, metavar="S")
+    nav.add_argument("--beep-threshold", type=real(0, 1), default=0.5)
+    nav.add_argument("--beep-hysteresis", type=real(0, 1), default=0.1)
+    nav.add_argument(
+        "--beep-interval",
+        type=real(0, MAX_INTERVAL_S, unit="s"),
+        default=DEFAULT_INTERVAL_S,
+        metavar="S",
+    )
     nav.add_argument(
         "--pedestrians",
         choices=("sim", "zenoh", "none"),
@@ -160,8 +197,6 @@ def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Ro
 
 
 def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, SafetyConfig]:
-    if args.rate <= 0 or args.rate > 1000:
-        raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate:g}")
     if args.fast and args.robot == "kobuki":
         raise UsageError("--fast runs simulated time and needs --robot sim or replay")
     if args.replay is not None and args.robot != "replay":
@@ -170,8 +205,6 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
         interaction = parse_interaction(args.interaction)
     except ValueError as exc:
         raise UsageError(f"--interaction: {exc}") from None
-    if not args.beep_interval >= 0:  # also refuses nan
-        raise UsageError(f"--beep-interval must be >= 0 s, got {args.beep_interval:g}")
     try:
         arbiter = BeepArbiter(
             args.beep_threshold, args.beep_hysteresis, args.beep_interval, interaction

@@ -86,7 +86,16 @@ def test_none_never_beeps():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"hysteresis": -0.1}, {"threshold": 0.05, "hysteresis": 0.1}, {"min_interval_s": -1}]
+    "kwargs",
+    [
+        {"hysteresis": -0.1},
+        {"threshold": 0.05, "hysteresis": 0.1},
+        {"min_interval_s": -1},
+        {"threshold": 5.0},  # no probability reaches it: the robot would never beep
+        {"threshold": math.nan},
+        {"min_interval_s": math.inf},  # was an OverflowError when converted to nanoseconds
+        {"min_interval_s": 61.0},
+    ],
 )
 def test_invalid_settings(kwargs):
     with pytest.raises(ValueError):
