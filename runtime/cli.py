@@ -33,7 +33,7 @@ from sli.runtime.loop import Loop, LoopConfig, LoopReport
 from sli.runtime.policy import Policy, PolicyError
 from sli.runtime.realtime import make_realtime
 from sli.runtime.recording import RunRecorder
-from sli.runtime.safety import SafetyConfig, SafetySupervisor
+from sli.runtime.safety import MAX_STALE_S, SafetyConfig, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.telemetry import Telemetry, check_robot_id
 from sli.runtime.telemetry_payloads import MAX_COORDINATE
@@ -152,10 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
         "or none (default: sim on the simulator, zenoh on a real robot)",
     )
 
-    safety = p.add_argument_group("safety")
-    safety.add_argument("--scan-timeout", type=float, default=0.2, metavar="S")
-    safety.add_argument("--odom-timeout", type=float, default=0.1, metavar="S")
-    safety.add_argument("--tracks-timeout", type=float, default=0.5, metavar="S")
+    safety = p.add_argument_group("safety (timeouts in s, at most 1; docs/safety.md)")
+    defaults = SafetyConfig()
+    stale = real(0, MAX_STALE_S, above=True, unit="s")
+    safety.add_argument("--scan-timeout", type=stale, default=defaults.scan_timeout_s, metavar="S")
+    safety.add_argument(
+        "--odom-timeout", type=stale, default=defaults.odometry_timeout_s, metavar="S"
+    )
+    safety.add_argument(
+        "--tracks-timeout", type=stale, default=defaults.tracks_timeout_s, metavar="S"
+    )
 
     devices = p.add_argument_group("devices (--robot kobuki)")
     devices.add_argument("--kobuki-port", default="/dev/kobuki", metavar="PATH")

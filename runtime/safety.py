@@ -18,6 +18,9 @@ from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan, Tracks
 from sli.runtime.spec import SPEC_V1
 
 CONTACTS = ("bumper", "cliff", "wheel_drop")
+# The longest a reading may be stale before the robot stops: at the top speed of 0.6 m/s a
+# robot that sees nothing for 1 s has driven 0.6 m blind, more than its own diameter.
+MAX_STALE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -46,8 +49,10 @@ class SafetyConfig:
         if not all(x > 0 for x in limits):
             raise ValueError("acceleration limits and max_dt_s must be positive")
         timeouts = (self.scan_timeout_s, self.odometry_timeout_s, self.tracks_timeout_s)
-        if not all(x > 0 for x in timeouts) or self.contact_clear_hold_s < 0:
-            raise ValueError("timeouts must be positive and the clear hold non-negative")
+        if not all(0 < x <= MAX_STALE_S for x in timeouts):
+            raise ValueError(f"timeouts must be in (0, {MAX_STALE_S:g}] s")
+        if not self.contact_clear_hold_s >= 0:
+            raise ValueError("the contact clear hold must be non-negative")
         if self.battery_stop_v > self.battery_warn_v:
             raise ValueError("battery_stop_v must not exceed battery_warn_v")
 

@@ -58,7 +58,7 @@ def test_fast_episodes_write_stats_without_torch(tmp_path):
         (["--robot", "kobuki", "--fast"], "--fast"),
         (["--robot", "kobuki", "--pedestrians", "sim"], "--pedestrians sim"),
         (["--zenoh-config", "/nonexistent.json5"], "zenoh config"),
-        (["--scan-timeout", "-1"], "timeouts must be positive"),
+        (["--scan-timeout", "-1"], "--scan-timeout"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message):
