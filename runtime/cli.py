@@ -26,6 +26,7 @@ from sli.drivers.recording import Recorder
 from sli.drivers.recording_format import RecordingError
 from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
 from sli.options.parser import OneLineParser
+from sli.options.paths import writable_file
 from sli.runtime.arbiter import DEFAULT_INTERVAL_S, MAX_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
@@ -89,10 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=integer(0, MAX_CPU),
         help="CPU to pin the loop to with --realtime (default: last)",
     )
-    p.add_argument("--stats-json", type=Path, metavar="FILE", help="write timing and outcomes")
+    p.add_argument(
+        "--stats-json", type=writable_file, metavar="FILE", help="write timing and outcomes"
+    )
     p.add_argument(
         "--record",
-        type=Path,
+        type=writable_file,
         metavar="FILE.mcap",
         help="record raw device bytes, readings, commands and events (never overwrites)",
     )
@@ -250,8 +253,11 @@ def _print_status(line: str) -> None:
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # a failed write leaves no temporary file behind
 
 
 def summary(report: LoopReport) -> str:

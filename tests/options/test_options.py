@@ -8,6 +8,7 @@ import pytest
 
 from sli.options.numbers import MAX_INTEGER_CHARS, integer, real
 from sli.options.parser import OneLineParser
+from sli.options.paths import writable_file
 
 
 @pytest.mark.parametrize("text", ["nan", "inf", "-inf", "1e400", "0", "-1", "10.5", "x", ""])
@@ -52,3 +53,11 @@ def test_subcommand_errors_are_one_line(capsys):
     with pytest.raises(SystemExit):
         parser.parse_args(["init", "--seed", "-1"])
     assert capsys.readouterr().err.startswith("sli-x init: error: argument --seed: ")
+
+
+def test_writable_file(tmp_path):
+    assert writable_file(str(tmp_path / "out.json")) == tmp_path / "out.json"
+    with pytest.raises(argparse.ArgumentTypeError, match="is a directory"):
+        writable_file(str(tmp_path))
+    with pytest.raises(argparse.ArgumentTypeError, match="does not exist"):
+        writable_file(str(tmp_path / "nowhere" / "out.json"))
