@@ -28,6 +28,8 @@ from typing import Any, TextIO
 
 import zenoh
 
+from sli.options.numbers import integer, real
+from sli.options.parser import OneLineParser
 from sli.runtime.telemetry import check_robot_id, topic_key
 from sli.runtime.telemetry_payloads import HEADER_KEYS
 from sli.runtime.zenoh_session import (
@@ -41,6 +43,7 @@ PROG = "sli-telemetry"
 STREAMS = ("state", "stats", "events")
 DEFAULT_ROBOT_ID = "sim"
 DEFAULT_STATUS_TIMEOUT = 3.0
+MAX_TIMEOUT_S = 86400.0
 STATUS_RETRY_S = 0.1
 WATCH_REFRESH_S = 0.25
 WATCH_EVENTS = 8
@@ -58,28 +61,8 @@ def _robot_id(text: str) -> str:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=PROG, description="Print live telemetry of an sli-runtime robot over zenoh."
     )
     parser.add_argument(
@@ -88,9 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_ROBOT_ID,
         help=f"robot to watch: keys sli/<ID>/... (default {DEFAULT_ROBOT_ID})",
     )
-    parser.add_argument("--count", type=_positive_int, metavar="N", help="stop after N messages")
     parser.add_argument(
-        "--timeout", type=_positive_seconds, metavar="S", help="stop after S seconds"
+        "--count", type=integer(1, 10**9), metavar="N", help="stop after N messages"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=real(0, MAX_TIMEOUT_S, above=True, unit="s"),
+        metavar="S",
+        help="stop after S seconds (at most a day)",
     )
     add_zenoh_arguments(parser)
     parser.add_argument("command", choices=(*STREAMS, "status", "watch"))

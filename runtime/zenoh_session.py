@@ -41,6 +41,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--listen",
         action="append",
+        type=listen_endpoint,
         default=[],
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
@@ -48,6 +49,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--connect",
         action="append",
+        type=connect_endpoint,
         default=[],
         metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
@@ -57,6 +59,33 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="turn multicast scouting off (peers are then found only through the endpoints)",
     )
+
+
+# Locators `<protocol>/<host>:<port>[?metadata][#config]` whose port zenoh needs.
+_PORTED = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def _endpoint(text: str, lowest_port: int) -> str:
+    protocol, _, address = text.partition("/")
+    if protocol not in _PORTED:
+        return text  # zenoh checks the rest (unixsock-stream/PATH, serial/...) when it opens
+    host_port = re.split(r"[?#]", address, maxsplit=1)[0]
+    _, colon, port = host_port.rpartition(":")
+    if not colon or not port.isdigit() or not lowest_port <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(
+            f"{text}: expected {protocol}/HOST:PORT with a port in {lowest_port}..65535"
+        )
+    return text
+
+
+def listen_endpoint(text: str) -> str:
+    """An argparse type: a listen endpoint; port 0 lets the system choose."""
+    return _endpoint(text, 0)
+
+
+def connect_endpoint(text: str) -> str:
+    """An argparse type: an endpoint to connect to, with a real port."""
+    return _endpoint(text, 1)
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
