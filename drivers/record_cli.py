@@ -23,11 +23,14 @@ from pathlib import Path
 
 from sli.drivers.recording import ReadingsRecorder, Recorder
 from sli.drivers.recording_format import RecordingError
+from sli.options.numbers import MAX_DURATION_S, real
+from sli.options.parser import OneLineParser
 
 PROG = "sli-record"
 DEVICES = ("kobuki", "hokuyo")
 SUBCOMMANDS = ("import-bag", "import-carmen", "info")
 POLL_S = 0.005  # readings are polled at 200 Hz: every Kobuki frame (50 Hz) and scan (40 Hz)
+MAX_START_TIMEOUT_S = 60.0  # a device that has not answered in a minute will not
 
 
 class UsageError(Exception):
@@ -35,7 +38,7 @@ class UsageError(Exception):
 
 
 def _record_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog=PROG,
         description="Record the Kobuki and Hokuyo (raw bytes and decoded readings) into an "
         "MCAP file until SIGINT/SIGTERM or --duration. Other commands: "
@@ -50,13 +53,18 @@ def _record_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="which devices to record, comma-separated (default: kobuki,hokuyo)",
     )
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--duration",
+        type=real(0, MAX_DURATION_S, above=True, unit="s"),
+        metavar="S",
+        help="stop after S seconds (at most a year)",
+    )
     p.add_argument(
         "--start-timeout",
-        type=float,
+        type=real(0, MAX_START_TIMEOUT_S, above=True, unit="s"),
         default=5.0,
         metavar="S",
-        help="give up if a device has not answered within S seconds (default: 5)",
+        help="give up if a device has not answered within S seconds (default: 5, at most 60)",
     )
     p.add_argument("--quiet", action="store_true", help="no summary line at the end")
     p.add_argument("output", type=Path, metavar="OUT.mcap")
@@ -64,7 +72,7 @@ def _record_parser() -> argparse.ArgumentParser:
 
 
 def _subcommand_parser(name: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"{PROG} {name}")
+    p = OneLineParser(prog=f"{PROG} {name}")
     if name == "import-bag":
         p.description = "Import the sensor_msgs/LaserScan messages of a ROS 1 bag."
         p.add_argument("input", type=Path, metavar="IN.bag")
@@ -109,10 +117,6 @@ def _record(args: argparse.Namespace) -> int:
     unknown = sorted(set(devices) - set(DEVICES))
     if unknown or not devices:
         raise UsageError(f"--devices takes kobuki and/or hokuyo, got {args.devices!r}")
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be > 0 s, got {args.duration:g}")
-    if not args.start_timeout > 0:
-        raise UsageError(f"--start-timeout must be > 0 s, got {args.start_timeout:g}")
     _check_output(args.output)
 
     stop = threading.Event()
