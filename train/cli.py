@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sli.models import ARCHS, build_networks, make_provenance, save_checkpoint
+from sli.options.numbers import SEED_MAX, integer
+from sli.options.parser import OneLineParser
 from sli.train.commands import add_commands
 
 
@@ -22,7 +24,7 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="sli-train", description="Train the planning and interaction networks."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -41,7 +43,12 @@ def _add_init(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--arch", choices=sorted(ARCHS), default="compact", help="network widths (default: compact)"
     )
-    p.add_argument("--seed", type=int, default=0, help="initialisation seed (default 0)")
+    p.add_argument(
+        "--seed",
+        type=integer(0, SEED_MAX),
+        default=0,
+        help=f"initialisation seed in [0, {SEED_MAX}] (default 0)",
+    )
     p.add_argument("-o", "--output", type=Path, required=True, help="checkpoint file to write")
     p.set_defaults(func=_run_init)
 

@@ -15,7 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from sli.models import ARCHS
+from sli.options.numbers import SEED_MAX, integer
 from sli.train.arrays import DataError
+
+MAX_WORKERS = 64  # simulation worker processes: more than any machine here has cores
+MAX_PPO_ITERATIONS = 10**6
+MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
+MAX_LABEL_INDEX = 10**9  # beyond any label file's length
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -43,9 +49,15 @@ def _add_all(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--smoke", action="store_true", help="tiny sizes (CI, minutes)")
     p.add_argument("--arch", choices=sorted(ARCHS), default="compact")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="simulation worker processes")
-    p.add_argument("--ppo-iterations", type=int, help="override the number of PPO iterations")
+    p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
+    p.add_argument(
+        "--workers", type=integer(1, MAX_WORKERS), default=2, help="simulation worker processes"
+    )
+    p.add_argument(
+        "--ppo-iterations",
+        type=integer(0, MAX_PPO_ITERATIONS),
+        help="override the number of PPO iterations",
+    )
     p.set_defaults(func=_run_all)
 
 
@@ -54,15 +66,11 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
 
     from sli.train.pipeline import PipelineConfig, run_pipeline
 
-    if args.seed < 0 or args.workers < 1:
-        raise _usage("--seed must be >= 0 and --workers >= 1")
     if args.out.exists() and not args.out.is_dir():
         raise _usage(f"{args.out}: not a directory")
     config = PipelineConfig.smoke() if args.smoke else PipelineConfig()
     config = dataclasses.replace(config, arch=args.arch, seed=args.seed, workers=args.workers)
     if args.ppo_iterations is not None:
-        if args.ppo_iterations < 0:
-            raise _usage("--ppo-iterations must be >= 0")
         ppo = dataclasses.replace(config.ppo, iterations=args.ppo_iterations)
         config = dataclasses.replace(config, ppo=ppo)
     summary = run_pipeline(args.out, config, command)
@@ -86,8 +94,15 @@ def _add_label(sub) -> None:
     r = lsub.add_parser("render", help="PNGs of situations and a decisions.csv to edit")
     r.add_argument("labels", type=Path)
     r.add_argument("--out", type=Path, required=True, help="directory for the PNGs and CSV")
-    r.add_argument("--count", type=int, default=50, help="how many situations (default 50)")
-    r.add_argument("--start", type=int, default=0, help="first index considered")
+    r.add_argument(
+        "--count",
+        type=integer(1, MAX_SITUATIONS),
+        default=50,
+        help="how many situations (default 50)",
+    )
+    r.add_argument(
+        "--start", type=integer(0, MAX_LABEL_INDEX), default=0, help="first index considered"
+    )
     r.add_argument("--only", choices=("beep", "no_beep"), help="only situations with this label")
     r.set_defaults(func=_run_render)
     a = lsub.add_parser("apply", help="write reviewed decisions back into a label file")
@@ -115,8 +130,6 @@ def _run_stats(args: argparse.Namespace, command: str) -> None:
 def _run_render(args: argparse.Namespace, command: str) -> None:
     from sli.train.labels import write_review
 
-    if args.count < 1 or args.start < 0:
-        raise _usage("--count must be >= 1 and --start >= 0")
     columns = _load(args.labels)
     n = len(columns["label"])
     index = np.arange(args.start, n)

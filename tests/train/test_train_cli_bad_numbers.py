@@ -1,0 +1,39 @@
+"""`sli-train` refuses bad numbers in one line with exit code 2, before any work."""
+
+from __future__ import annotations
+
+import pytest
+from refusals import parse_refused
+
+from sli.options.numbers import SEED_MAX
+from sli.train import cli
+
+
+@pytest.mark.parametrize("seed", ["-1", "1" * 23, str(SEED_MAX + 1), "nan"])
+def test_init_refuses_a_seed_out_of_range(tmp_path, capsys, seed):
+    # 23 digits was a traceback, -1 was accepted
+    out = tmp_path / "ckpt.pt"
+    parse_refused(cli.main, ["init", "--seed", seed, "-o", str(out)], capsys, "sli-train init")
+    assert not out.exists()
+
+
+def test_init_takes_the_largest_seed(tmp_path, capsys):
+    out = tmp_path / "ckpt.pt"
+    assert cli.main(["init", "--seed", str(SEED_MAX), "-o", str(out)]) == 0
+    assert out.stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["all", "--out", "run", "--seed", "9" * 23],
+        ["all", "--out", "run", "--workers", "0"],
+        ["all", "--out", "run", "--workers", "100000"],
+        ["all", "--out", "run", "--ppo-iterations", "-1"],
+        ["label", "render", "labels.npz", "--out", "review", "--count", "0"],
+        ["label", "render", "labels.npz", "--out", "review", "--start", "9" * 23],
+    ],
+)
+def test_commands_refuse_a_bad_number_by_name(capsys, args):
+    prog = " ".join(["sli-train", *(a for a in args[:2] if a in ("all", "label", "render"))])
+    parse_refused(cli.build_parser().parse_args, args, capsys, prog, args[-2])
