@@ -22,19 +22,23 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
-from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S
+from sli.options.numbers import SEED_MAX, integer, real
+from sli.options.parser import OneLineParser
+from sli.options.paths import writable_file
+from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S, MAX_INTERVAL_S
 from sli.runtime.interaction import parse_interaction
 from sli.sim.metrics import aggregate, format_table
 from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
+from sli.train.commands import MAX_WORKERS
 from sli.train.evaluate import (
+    MAX_BEEP_DURATION_S,
     BeepSettings,
     ExpertPolicy,
     evaluate,
@@ -53,11 +57,7 @@ FDV_SWEEP = ("fdv:1.0,0.3", "fdv:1.0,0.5", "fdv:1.0,0.7")
 TABLE_INTERACTIONS = ("none", *FD_SWEEP, *FDV_SWEEP, "sli")
 TABLE_SCENARIOS = ("random", "circular")
 EXPERT_ROW = "Expert"  # the expert planner without beeps, next to the model's rows
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
-        raise UsageError(message)
+MAX_EPISODES = 10**7
 
 
 class UsageError(Exception):
@@ -65,28 +65,30 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="sli-eval", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="sli-eval", description=__doc__.split("\n")[0])
     p.add_argument("--planner", choices=PLANNERS, default="model", help="default: model")
     p.add_argument("--model", help=f"ONNX model of the planner (default {DEFAULT_MODEL})")
     p.add_argument("--interaction", default="none", help="none, sli, sli:D, fd:D or fdv:D,V")
     p.add_argument("--table", action="store_true", help="Table II: every method on both scenarios")
     p.add_argument("--scenario", choices=SCENARIOS, default="random")
     p.add_argument("--trajectories", help="ETH/UCY trajectory file for --scenario replay")
-    p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--beep-threshold", type=float, default=0.5, help="default 0.5")
-    p.add_argument("--beep-hysteresis", type=float, default=0.1, help="default 0.1")
+    p.add_argument("--episodes", type=integer(1, MAX_EPISODES), default=500)
+    p.add_argument(
+        "--seed", type=integer(0, SEED_MAX), default=0, help="episode i uses seed SEED + i"
+    )
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=1, help="worker processes")
+    p.add_argument("--beep-threshold", type=real(0, 1), default=0.5, help="default 0.5")
+    p.add_argument("--beep-hysteresis", type=real(0, 1), default=0.1, help="default 0.1")
     p.add_argument(
         "--beep-interval",
-        type=float,
+        type=real(0, MAX_INTERVAL_S, unit="s"),
         default=DEFAULT_INTERVAL_S,
         metavar="S",
         help="default %(default)s s",
     )
     p.add_argument(
         "--beep-duration",
-        type=float,
+        type=real(0, MAX_BEEP_DURATION_S, above=True, unit="s"),
         default=BEEP_DURATION_S,
         metavar="S",
         help="default %(default)s s",
@@ -97,7 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--render", help="PNG of one episode (Fig. 4 style)")
     p.add_argument("--animate", help="GIF or MP4 animation of one episode")
-    p.add_argument("--render-episode", type=int, default=0, help="which episode to draw")
+    p.add_argument(
+        "--render-episode",
+        type=integer(0, MAX_EPISODES - 1),
+        default=0,
+        help="which episode to draw",
+    )
     p.add_argument(
         "--set",
         action="append",
@@ -111,22 +118,16 @@ def build_parser() -> argparse.ArgumentParser:
 def _check_output(path: str | None, suffixes: tuple[str, ...], what: str) -> None:
     if path is None:
         return
-    out = Path(path)
-    if suffixes and out.suffix.lower() not in suffixes:
+    if suffixes and Path(path).suffix.lower() not in suffixes:
         raise UsageError(f"{what} {path}: the name must end in {' or '.join(suffixes)}")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise UsageError(f"{what} {path}: directory {parent} does not exist or is not writable")
+    try:
+        writable_file(path)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"{what} {exc}") from None
 
 
 def _prepare(args: argparse.Namespace):
     """Validate everything before the first episode runs."""
-    if args.episodes < 1:
-        raise UsageError("--episodes must be at least 1")
-    if args.seed < 0:
-        raise UsageError("--seed must be non-negative")
-    if args.workers < 1:
-        raise UsageError("--workers must be at least 1")
     if not 0 <= args.render_episode < args.episodes:
         raise UsageError("--render-episode must name one of the evaluated episodes")
     interaction = parse_interaction(args.interaction)

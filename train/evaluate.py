@@ -35,6 +35,7 @@ from sli.train.processes import worker_context
 
 Planner = Callable[[World], tuple[float, float, float | None]]
 BEEP_THRESHOLD = 0.5  # the collection's sli rule beeps when the model's probability reaches this
+MAX_BEEP_DURATION_S = 10.0  # a longer sound is a siren, not a beep
 
 
 class ExpertPolicy:
@@ -61,8 +62,8 @@ class BeepSettings:
     def __post_init__(self) -> None:
         if not all(math.isfinite(x) for x in (self.interval_s, self.duration_s)):
             raise ValueError("beep interval and duration must be finite")
-        if not self.duration_s > 0:
-            raise ValueError(f"beep duration must be > 0 s, got {self.duration_s:g}")
+        if not 0 < self.duration_s <= MAX_BEEP_DURATION_S:
+            raise ValueError(f"beep duration must be in (0, {MAX_BEEP_DURATION_S:g}] s")
         BeepArbiter(self.threshold, self.hysteresis, self.interval_s)  # its own checks
 
 
