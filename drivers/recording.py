@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan
 from sli.drivers.recording_format import (
@@ -91,7 +91,16 @@ class RecordingWriter:
             raise RecordingError(f"{self.path} exists; not overwriting a recording") from None
         except OSError as e:
             raise RecordingError(f"cannot create {self.path}: {e.strerror or e}") from None
-        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # No chunk or message indexes in the summary: mcap's writer would keep every chunk's
+        # index in memory until close (about 3 KB a chunk here, 20 MB an hour at two chunks a
+        # second), and every reader of ours walks the file in order. The summary still lists
+        # channels, schemas, statistics and the metadata.
+        self._mcap = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.METADATA,
+        )
         self._flush_interval_s = flush_interval_s
         self._fsync = fsync
         self._channels: dict[str, int] = {}
@@ -198,6 +207,10 @@ class RecordingWriter:
 
     def flush(self) -> None:
         self._mcap.flush()  # closes the open chunk and flushes Python's buffer
+        # mcap 1.6 keeps each chunk's index even when the summary leaves them out: let them go
+        kept = getattr(self._mcap, "_Writer__chunk_indices", None)
+        if kept is not None:
+            kept.clear()
         if self._fsync:
             os.fsync(self._file.fileno())
         self._last_flush = time.monotonic()
