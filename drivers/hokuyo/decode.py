@@ -22,24 +22,43 @@ from sli.drivers.hokuyo.scip import ScipError, status_meaning
 DEFAULT_DMIN_MM = 20
 
 
+class CaptureDecoder:
+    """A capture decoded as it is read: `feed` returns the records of the replies that its
+    bytes complete, `finish` the parser's error counts once the capture has ended (a reply cut
+    off by the end counts as truncated). Memory stays bounded whatever the capture's size."""
+
+    def __init__(self) -> None:
+        self._parser = ReplyParser()
+        self._geometry: ScanGeometry | None = None
+
+    def feed(self, data: bytes) -> list[dict[str, Any]]:
+        records = []
+        for reply in self._parser.feed(data):
+            if reply.command == "PP" and reply.parameters:
+                try:
+                    self._geometry = ScanGeometry.from_pp(reply.parameters)
+                except ScipError:
+                    self._geometry = None
+            records.append(reply_record(reply, self._geometry))
+        return records
+
+    def finish(self) -> tuple[list[dict[str, Any]], dict[str, int]]:
+        """Records still buffered (none: a SCIP reply is complete only at its blank line) and
+        the error counts."""
+        parser = self._parser
+        errors = {kind: parser.errors[kind] for kind in ERROR_KINDS}
+        if parser.mid_reply:
+            errors["truncated"] += 1
+        errors["garbage_bytes"] = parser.garbage_bytes
+        return [], errors
+
+
 def decode_bytes(data: bytes) -> tuple[list[dict[str, Any]], dict[str, int]]:
-    """One dict per intact reply or scan, in order, and the error counts of the parser (a
-    reply cut off by the end of the data counts as truncated)."""
-    parser = ReplyParser()
-    geometry: ScanGeometry | None = None
-    records: list[dict[str, Any]] = []
-    for reply in parser.feed(data):
-        if reply.command == "PP" and reply.parameters:
-            try:
-                geometry = ScanGeometry.from_pp(reply.parameters)
-            except ScipError:
-                geometry = None
-        records.append(reply_record(reply, geometry))
-    errors = {kind: parser.errors[kind] for kind in ERROR_KINDS}
-    if parser.mid_reply:
-        errors["truncated"] += 1
-    errors["garbage_bytes"] = parser.garbage_bytes
-    return records, errors
+    """One dict per intact reply or scan, in order, and the error counts of the parser."""
+    decoder = CaptureDecoder()
+    records = decoder.feed(data)
+    tail, errors = decoder.finish()
+    return records + tail, errors
 
 
 def reply_record(reply: Reply, geometry: ScanGeometry | None = None) -> dict[str, Any]:
