@@ -248,8 +248,10 @@ class KobukiEmulator(PtyEmulator):
 
     def _feedback(self) -> Feedback:
         inp = self.inputs
-        rate_cdeg = round(math.degrees(self._omega) * 100.0)
-        gyro_z = round(math.degrees(self._omega) / 0.00875)
+        # Rates beyond the fields' int16 range saturate, as the real gyro does: the twin's mean
+        # rate over a short emulator period can spike when its world steps within the period.
+        rate_cdeg = _int16(math.degrees(self._omega) * 100.0)
+        gyro_z = _int16(math.degrees(self._omega) / 0.00875)
         self._gyro_frame = (self._gyro_frame + 1) & 0xFF
         fields: dict[str, SubPayload] = {}
         for extra in self._pending_extras:
@@ -293,6 +295,10 @@ class KobukiEmulator(PtyEmulator):
             frame = frame[: self._rng.randrange(3, len(frame) - 1)]
         self.frames_sent += 1
         return frame
+
+
+def _int16(value: float) -> int:
+    return max(-32768, min(32767, round(value)))
 
 
 def _version(text: str) -> tuple[int, int, int]:
