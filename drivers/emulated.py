@@ -22,7 +22,6 @@ applies while the robot drives:
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import signal
@@ -38,6 +37,8 @@ import numpy as np
 
 from sli.drivers.hokuyo.emulator import HokuyoEmulator
 from sli.drivers.kobuki.emulator import KobukiEmulator
+from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
+from sli.options.parser import OneLineParser
 from sli.sim.laser import Laser
 from sli.sim.params import SCENARIOS, SimParams
 from sli.sim.scenarios import make_world
@@ -212,7 +213,7 @@ def _wrap(a: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m sli.drivers.emulated",
         description="Run a simulated world behind an emulated Kobuki and an emulated Hokuyo "
         "UTM-30LX on pseudo-terminals until interrupted.",
@@ -220,15 +221,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kobuki-link", type=Path, help="symlink for the Kobuki pty (/tmp/kobuki)")
     ap.add_argument("--hokuyo-link", type=Path, help="symlink for the Hokuyo pty (/tmp/hokuyo)")
     ap.add_argument("--scenario", choices=SCENARIOS, default="random")
-    ap.add_argument("--seed", type=int, default=0, help="the simulator episode (default: 0)")
-    ap.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    ap.add_argument("--status", type=float, metavar="S", help="print the true pose every S s")
+    ap.add_argument(
+        "--seed", type=integer(0, SEED_MAX), default=0, help="the simulator episode (default: 0)"
+    )
+    seconds = real(0, MAX_DURATION_S, above=True, unit="s")
+    ap.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds")
+    ap.add_argument("--status", type=seconds, metavar="S", help="print the true pose every S s")
     args = ap.parse_args(argv)
-    for name in ("duration", "status"):
-        value = getattr(args, name)
-        if value is not None and not value > 0:
-            print(f"error: --{name} must be > 0, got {value:g}", file=sys.stderr)
-            return 2
     for link in (args.kobuki_link, args.hokuyo_link):
         if link is not None and os.path.lexists(link) and not link.is_symlink():
             print(f"error: {link} exists and is not a symlink", file=sys.stderr)

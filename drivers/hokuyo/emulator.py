@@ -12,7 +12,6 @@ stalls, unplug/replug (the symlink vanishes and comes back on a new pty), and ba
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import sys
@@ -40,6 +39,8 @@ from sli.drivers.hokuyo.scip import (
     with_checksum,
 )
 from sli.drivers.pty_device import PtyDevice, PtyEmulator
+from sli.options.numbers import integer
+from sli.options.parser import OneLineParser
 
 # host ns of step 0 → metres over AMIN..AMAX in the `Scan` convention: +inf = nothing within
 # range, NaN = an invalid reading; each is sent as the model's error code for it
@@ -515,7 +516,9 @@ def sample_md_scan_bytes(model: str = "UTM-30LX", seed: int = 0) -> bytes:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(
+        prog="python -m sli.drivers.hokuyo.emulator", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--model", choices=sorted(MODELS), default="UTM-30LX")
     parser.add_argument("--link", help="symlink to create for the pty slave (e.g. /tmp/hokuyo)")
     parser.add_argument(
@@ -523,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--start-time-ms",
-        type=int,
+        type=integer(0, TIMESTAMP_MODULUS - 1),
         default=0,
         help="initial sensor timer (e.g. 16777000 to cross the 24-bit wrap)",
     )

@@ -50,6 +50,8 @@ from sli.drivers.kobuki.codec import (
 from sli.drivers.kobuki.commands import body_velocity
 from sli.drivers.kobuki.parser import FrameParser, command_parser
 from sli.drivers.pty_device import PtyDevice, PtyEmulator
+from sli.options.numbers import MAX_DURATION_S, real
+from sli.options.parser import OneLineParser
 
 MAX_V = 0.7  # m/s, hardware maxima
 MAX_OMEGA = math.pi  # rad/s (180 deg/s)
@@ -310,14 +312,18 @@ def _version(text: str) -> tuple[int, int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m sli.drivers.kobuki.emulator",
         description="Emulate a Kobuki base on a pseudo-terminal until interrupted.",
     )
     ap.add_argument("--link", help="symlink to create for the pty slave (e.g. /tmp/kobuki)")
     ap.add_argument("--firmware", type=_version, default=(1, 2, 0))
     ap.add_argument("--hardware", type=_version, default=(1, 0, 4))
-    ap.add_argument("--duration", type=float, help="seconds to run (default: until signalled)")
+    ap.add_argument(
+        "--duration",
+        type=real(0, MAX_DURATION_S, above=True, unit="s"),
+        help="seconds to run (default: until signalled)",
+    )
     args = ap.parse_args(argv)
     if args.link and os.path.lexists(args.link) and not os.path.islink(args.link):
         print(f"error: {args.link} exists and is not a symlink", file=sys.stderr)

@@ -126,7 +126,7 @@ def test_command_line_twin_serves_a_robot_and_ends_on_sigterm(tmp_path):
 @pytest.mark.parametrize(
     "args,message",
     [
-        (["--duration", "0"], "--duration must be > 0"),
+        (["--duration", "0"], "argument --duration: expected a number in (0, "),
         (["--seed", "-1"], "seed"),
         (["--scenario", "replay"], "replay"),
         (["--kobuki-link", "{file}"], "exists and is not a symlink"),
