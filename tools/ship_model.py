@@ -42,7 +42,12 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
     if table is not None:
         runs = json.loads(table.read_text())["table"]
         doc["table_ii"] = [
-            {"scenario": r["scenario"], "interaction": r["interaction"], **r["aggregate"]}
+            {
+                "scenario": r["scenario"],
+                "planner": r["planner"],
+                "interaction": r["interaction"],
+                **r["aggregate"],
+            }
             for r in runs
         ]
     return doc
