@@ -17,8 +17,8 @@ import numpy as np
 from sli.models import ARCHS
 from sli.options.numbers import SEED_MAX, integer
 from sli.train.arrays import DataError
+from sli.train.processes import MAX_WORKERS
 
-MAX_WORKERS = 64  # simulation worker processes: more than any machine here has cores
 MAX_PPO_ITERATIONS = 10**6
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
 MAX_LABEL_INDEX = 10**9  # beyond any label file's length

@@ -36,7 +36,6 @@ from sli.sim.metrics import aggregate, format_table
 from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
-from sli.train.commands import MAX_WORKERS
 from sli.train.evaluate import (
     MAX_BEEP_DURATION_S,
     BeepSettings,
@@ -48,6 +47,7 @@ from sli.train.evaluate import (
 )
 from sli.train.frontier import write_frontier
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
+from sli.train.processes import MAX_WORKERS
 from sli.train.progress import Progress, log
 
 PLANNERS = ("expert", "model")

@@ -8,6 +8,7 @@ from multiprocessing.context import BaseContext
 # Imported once by the fork server, so each worker starts with the simulator already loaded.
 # Torch is left out on purpose: a worker that needs it imports it fresh.
 _PRELOAD = ["sli.train.evaluate", "sli.train.collect", "sli.train.envs"]
+MAX_WORKERS = 64  # simulation worker processes: more than any machine here has cores
 
 
 def worker_context() -> BaseContext:
