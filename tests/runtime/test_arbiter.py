@@ -59,8 +59,13 @@ def test_fd_rule_mode():
     assert not arb.update(3 * S, 0.0, None) and not arb.active  # no tracks
 
 
-def test_sli_beeps_only_while_a_pedestrian_is_within_its_reach():
-    arb = BeepArbiter(min_interval_s=0.0)  # the default: SLI, reach 1 m
+def test_plain_sli_is_the_model_alone():
+    arb = BeepArbiter(min_interval_s=0.0)  # the default: SLI with no reach rule
+    assert arb.update(0, 0.9, None)  # no tracks: the model's request is enough
+
+
+def test_sli_with_a_reach_beeps_only_while_a_pedestrian_is_within_it():
+    arb = BeepArbiter(min_interval_s=0.0, interaction=parse_interaction("sli:1.0"))
     assert not arb.update(0, 0.9, None) and not arb.active  # no tracks
     assert not arb.update(1, 0.9, np.array([[1.01, 0.0], [0.0, -2.0]]))
     assert arb.update(2, 0.9, np.array([[0.0, 0.99]]))
