@@ -13,12 +13,15 @@ from sli.drivers import decode_cli
 from sli.drivers.hokuyo.decode import decode_bytes
 from sli.drivers.hokuyo.emulator import sample_md_scan_bytes
 
-# Runs sli-decode and reports its own peak resident memory (kB) as the last line of stderr.
+# Runs sli-decode and reports its own peak resident memory (kB) as the last line of stderr:
+# VmHWM, which starts afresh with the new program, unlike ru_maxrss, which Linux keeps across
+# exec and so would report the (large) test process that forked it.
 PEAK_RSS = (
-    "import resource, sys\n"
+    "import re, sys\n"
     "from sli.drivers.decode_cli import main\n"
     "code = main(sys.argv[1:])\n"
-    "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+    "status = open('/proc/self/status').read()\n"
+    "print(re.search(r'VmHWM:\\s+(\\d+) kB', status).group(1), file=sys.stderr)\n"
     "sys.exit(code)\n"
 )
 CAPTURE_BYTES = 256 * 1024 * 1024
