@@ -169,4 +169,6 @@ def test_estop_events_are_rate_limited_and_count_what_they_skip(link):
             assert handled(operator, ROBOT)  # its event, if any, came before the answer
     reported = [e for e in events.messages if e["kind"] == "estop"]
     assert len(reported) < 20
-    assert sum(e["suppressed"] for e in reported) + len(reported) == sent
+    # The event and the answer to the last put travel on different keys, so the loop may put
+    # once more after the awaited event was admitted; that put is counted by a later event.
+    assert sum(e["suppressed"] for e in reported) + len(reported) in (sent - 1, sent)
