@@ -207,10 +207,12 @@ def test_power_cycled_base_does_not_make_the_pose_jump(driver, emulator):
 def test_stall_is_detected_by_feedback_age_and_recovers(driver, emulator):
     emulator.stall(1.0)
     stalled = time.monotonic()
-    wait_until(lambda: not driver.connected, timeout=1.5)
+    # The session drops `connected` a moment before the driver writes the reason into the
+    # link's detail, so wait for the reason itself.
+    wait_until(lambda: "no feedback" in driver.link().detail, timeout=1.5)
+    assert not driver.connected
     lost_after = time.monotonic() - stalled
     assert 0.45 < lost_after < 0.7
-    assert "no feedback" in driver.link().detail
     assert driver.link().feedback_age_s > 0.45
     wait_until(lambda: driver.connected, timeout=3.0)
     assert time.monotonic() - stalled < 1.0 + 2.0  # back within 2 s of the stream returning
