@@ -1,7 +1,9 @@
-"""`sli-export checkpoint.pt [-o model.onnx]`: checkpoint -> verified ONNX model for the robot.
+"""`sli-export checkpoint.pt [-o model.onnx]`: checkpoint -> verified ONNX model for the robot;
+`sli-export checkpoint.pt|model.onnx --int8`: the int8 model, only if it passes the gate.
 
-Exit codes: 0 written; 1 the model failed verification (or int8 was refused), nothing written;
-2 bad input (missing or invalid checkpoint or calibration file, bad arguments), nothing written.
+Exit codes: 0 written; 1 the FP32 model failed verification, nothing written; 2 bad input
+(missing or invalid checkpoint, model or calibration data, bad arguments) or an int8 model that
+failed the gate (the line names the metric), nothing written.
 """
 
 from __future__ import annotations
@@ -12,7 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sli.export.calibration import CalibrationError
-from sli.export.pipeline import QUANTIZATIONS, ExportInputError, export_checkpoint
+from sli.export.pipeline import (
+    DEFAULT_GATE_EPISODES,
+    DEFAULT_SIM_EPISODES,
+    ExportInputError,
+    Int8Options,
+    export_checkpoint,
+)
 from sli.models import CheckpointError
 
 
@@ -20,13 +28,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sli-export",
         description="Export a checkpoint to one ONNX model (planner + interaction head, spec v1 "
-        "inputs and outputs, metadata), verified against torch before it is written.",
-        epilog="Exit codes: 0 written, 1 verification failed or int8 refused, 2 bad input. "
-        "Nothing is written unless verification passes.",
+        "inputs and outputs, metadata), verified against torch before it is written; with "
+        "--int8, quantize it (or an FP32 model sli-export wrote) and write the int8 model only "
+        "if it matches its FP32 source on outputs and in closed-loop simulator episodes.",
+        epilog="Exit codes: 0 written, 1 FP32 verification failed, 2 bad input or the int8 "
+        "model failed the gate. Nothing is written unless every check passes.",
     )
-    parser.add_argument("checkpoint", type=Path, help="checkpoint written by sli-train")
     parser.add_argument(
-        "-o", "--output", type=Path, help="ONNX file to write (default: CHECKPOINT.onnx)"
+        "source", type=Path, help="checkpoint written by sli-train, or (with --int8) an FP32 model"
+    )
+    parser.add_argument(
+        "-o", "--output", type=Path, help="ONNX file to write (default: SOURCE.onnx, .int8.onnx)"
     )
     parser.add_argument(
         "--dynamic-batch",
@@ -34,33 +46,56 @@ def build_parser() -> argparse.ArgumentParser:
         help="symbolic batch dimension (for evaluation; the robot uses batch 1)",
     )
     parser.add_argument(
-        "--quantize", choices=QUANTIZATIONS, help="static QDQ quantization (needs --calibration)"
+        "--int8",
+        action="store_true",
+        help="static QDQ int8 (per-channel weights), gated against the FP32 model",
     )
     parser.add_argument(
         "--calibration",
         type=Path,
+        action="append",
+        default=[],
         metavar="FILE",
-        help=".npz of recorded observations: sensor_map [N,1,48,48], ped_map [N,3,48,48], "
-        "goal [N,5]",
+        help="more int8 calibration data, repeatable: .npz of observations (sensor_map "
+        "[N,1,48,48], ped_map [N,3,48,48], goal [N,5]) or an .mcap recording (sli-record)",
     )
     parser.add_argument(
-        "--force",
-        action="store_true",
-        help="write the int8 model even if beep decisions agree with FP32 on fewer than 99%%",
+        "--calibration-episodes",
+        type=int,
+        default=DEFAULT_SIM_EPISODES,
+        metavar="N",
+        help="simulator episodes driven by the FP32 model whose observations are calibration "
+        f"data (default {DEFAULT_SIM_EPISODES}; 0: the --calibration files only)",
+    )
+    parser.add_argument(
+        "--gate-episodes",
+        type=int,
+        default=DEFAULT_GATE_EPISODES,
+        metavar="N",
+        help="closed-loop gate: episodes 0..N-1 of each scenario with both models; success, "
+        f"PedColl and beep rate must agree within 0.01 (default {DEFAULT_GATE_EPISODES})",
+    )
+    parser.add_argument(
+        "--gate-workers", type=int, default=2, metavar="W", help="processes for the gate (2)"
     )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    int8 = None
+    if args.int8:
+        int8 = Int8Options(
+            tuple(args.calibration),
+            args.calibration_episodes,
+            args.gate_episodes,
+            args.gate_workers,
+        )
     try:
+        if args.calibration and not args.int8:
+            raise ExportInputError("--calibration needs --int8")
         report = export_checkpoint(
-            args.checkpoint,
-            args.output,
-            dynamic_batch=args.dynamic_batch,
-            quantize=args.quantize,
-            calibration=args.calibration,
-            force=args.force,
+            args.source, args.output, dynamic_batch=args.dynamic_batch, int8=int8, progress=print
         )
     except (CheckpointError, CalibrationError, ExportInputError) as e:
         print(f"sli-export: error: {e}", file=sys.stderr)
@@ -68,7 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:  # e.g. the output directory is not writable
         print(f"sli-export: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
         return 2
-    print("\n".join(report.lines))
+    if report.refused is not None:
+        print(f"sli-export: error: int8 model refused, {report.refused}", file=sys.stderr)
+        return 2
     return 0 if report.written is not None else 1
 
 

@@ -35,13 +35,23 @@ def _with_nan(path: Path) -> None:
 
 # Each of these runs sli-export in a subprocess; the finer validation rules are checked
 # in-process below (same code path, no interpreter start per case).
-CALIBRATION_CASES: dict[str, tuple[Callable[[Path], None] | None, str]] = {
-    "missing": (None, "no such file"),
-    "not npz": (lambda p: p.write_text("sensor_map,ped_map,goal\n"), "not an .npz archive"),
-    "missing array": (_npz(ped_map=None), "lacks arrays ped_map"),
-    "wrong shape": (_npz(sensor_map=np.ones((4, 1, 32, 32), np.float32)), "sensor_map has shape"),
-    "NaN": (_with_nan, "goal holds NaN/Inf"),
-    "pickled objects": (_npz(goal=np.array([{"x": 1}] * 4, dtype=object)), "pickled objects"),
+CALIBRATION_CASES: dict[str, tuple[str, Callable[[Path], None] | None, str]] = {
+    "missing": ("c.npz", None, "no such file"),
+    "not npz": ("c.npz", lambda p: p.write_text("sensor_map,ped_map,goal\n"), "not an .npz"),
+    "missing array": ("c.npz", _npz(ped_map=None), "lacks arrays ped_map"),
+    "wrong shape": (
+        "c.npz",
+        _npz(sensor_map=np.ones((4, 1, 32, 32), np.float32)),
+        "sensor_map has shape",
+    ),
+    "NaN": ("c.npz", _with_nan, "goal holds NaN/Inf"),
+    "pickled objects": (
+        "c.npz",
+        _npz(goal=np.array([{"x": 1}] * 4, dtype=object)),
+        "pickled objects",
+    ),
+    "missing recording": ("r.mcap", None, "no such file"),
+    "not a recording": ("r.mcap", lambda p: p.write_text("no mcap here\n"), "not an MCAP"),
 }
 
 
@@ -85,14 +95,14 @@ def checkpoint(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("case", CALIBRATION_CASES)
 def test_bad_calibration_files_are_refused(tmp_path, checkpoint, case):
-    write, message = CALIBRATION_CASES[case]
-    calib = tmp_path / "calib.npz"
+    name, write, message = CALIBRATION_CASES[case]
+    calib = tmp_path / name
     if write is not None:
         write(calib)
     keep = {p.name for p in tmp_path.iterdir()}
     done = run(
         "sli-export", checkpoint, "-o", tmp_path / "q.onnx",
-        "--quantize", "int8", "--calibration", calib,
+        "--int8", "--calibration", calib, "--calibration-episodes", 0,
     )  # fmt: skip
     assert_refused(done, tmp_path, keep)
     assert message in done.stderr
@@ -101,7 +111,9 @@ def test_bad_calibration_files_are_refused(tmp_path, checkpoint, case):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--quantize", "int8"], "go together"),
+        (["--calibration", "c.npz"], "--calibration needs --int8"),
+        (["--int8", "--calibration-episodes", "0"], "no calibration data"),
+        (["--int8", "--gate-episodes", "0"], "--gate-episodes and --gate-workers"),
         (["-o", "missing-dir/model.onnx"], "does not exist"),
     ],
 )
@@ -117,5 +129,5 @@ def test_refuses_to_overwrite_its_own_checkpoint(tmp_path, checkpoint):
     ckpt.write_bytes(checkpoint.read_bytes())
     done = run("sli-export", ckpt, "-o", ckpt)
     assert_refused(done, tmp_path, {"c.pt"})
-    assert "would overwrite the checkpoint" in done.stderr
+    assert "would overwrite its source" in done.stderr
     assert ckpt.read_bytes() == checkpoint.read_bytes()
