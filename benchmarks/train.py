@@ -1,17 +1,22 @@
-"""Training throughput: PPO environment steps per second (vectorised envs over worker
-processes, with and without the policy and SLI in the loop), SL and BC samples per second, and
-the time of a 500-episode evaluation of the bundled model.
+"""Training throughput: PPO environment steps per second (the simulator and observations
+alone, then whole PPO rollouts with the policy and SLI in the loop, in this process and over
+worker processes), SL and BC samples per second, and the time of an evaluation of the bundled
+model.
 
     .venv/bin/python benchmarks/train.py [--workers 2] [--envs 8] [--steps 256]
-        [--eval-episodes 500] [--arch compact]
+        [--arch compact] [--eval-episodes 500] [--no-sl]
 
-Figures on a shared machine are noisy: the script prints the load average next to them.
+Each figure comes as wall-clock steps/s and as CPU ms per env step (all processes of the
+measurement together): on a shared machine the wall figure follows the share of the cores the
+benchmark got, the CPU figure the cost of the work. Ratios are from the same run. The last line
+is `ppo_env_steps_per_s=N`: rollouts over the workers, wall clock.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import platform
 import time
 from pathlib import Path
 
@@ -20,22 +25,62 @@ import torch
 
 from sli.models import build_networks
 from sli.sim.params import SimParams
-from sli.train.envs import EnvConfig, VecEnv
+from sli.train.envs import Env, EnvConfig, VecEnv
 from sli.train.evaluate import evaluate
 from sli.train.imitation import BCConfig, train_bc
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
 from sli.train.ppo import PPOConfig, _rollout
 from sli.train.sl import SLConfig, train_sli
 
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
-def env_steps_per_s(envs: VecEnv, n: int, steps: int) -> float:
-    envs.observe()
-    actions = np.tile(np.array([[0.4, 0.0]], np.float32), (n, 1))
-    beeps = np.zeros(n, bool)
-    start = time.perf_counter()
+
+def machine() -> str:
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        names = [ln.split(":", 1)[1].strip() for ln in cpuinfo.read_text().splitlines()
+                 if ln.startswith("model name")]  # fmt: skip
+        model = names[0] if names else model
+    return f"{model}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}"
+
+
+def cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU time of this process and of `pids` (Linux /proc)."""
+    own = time.process_time()
+    for pid in pids:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        own += (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+    return own
+
+
+def simulator_only(config: EnvConfig, n: int, steps: int) -> tuple[float, float]:
+    """(steps/s, CPU ms per step) of `n` environments stepped and observed in this process
+    with a fixed command."""
+    envs = [Env(config, i, n) for i in range(n)]
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        envs.step(actions, beeps)
-    return n * steps / (time.perf_counter() - start)
+        for env in envs:
+            env.step(0.4, 0.0, 0.0)
+            env.observe()
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    return n * steps / wall, 1e3 * cpu / (n * steps)
+
+
+def rollouts(planner, interaction, envs: VecEnv, config: PPOConfig) -> tuple[float, float]:
+    """(steps/s, CPU ms per step) of one PPO rollout, after a short one that starts the
+    workers' torch."""
+    _rollout(planner, interaction, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
+    pids = envs.worker_pids
+    start, cpu = time.perf_counter(), cpu_seconds(pids)
+    _rollout(planner, interaction, envs, config)
+    wall, cpu = time.perf_counter() - start, cpu_seconds(pids) - cpu
+    steps = config.n_envs * config.n_steps
+    return steps / wall, 1e3 * cpu / steps
+
+
+def line(label: str, figures: tuple[float, float]) -> str:
+    return f"  {label:44s} {figures[0]:7.0f} steps/s {figures[1]:6.2f} CPU ms/step"
 
 
 def main() -> None:
@@ -44,51 +89,54 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=8)
     ap.add_argument("--steps", type=int, default=256)
     ap.add_argument("--eval-episodes", type=int, default=500)
+    ap.add_argument("--no-sl", action="store_true", help="skip the SL and BC figures")
     ap.add_argument("--arch", default="compact")
     ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     args = ap.parse_args()
-    print(
-        f"cores {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}, torch threads "
-        f"{torch.get_num_threads()}"
-    )
+    print(f"machine: {machine()}, torch threads {torch.get_num_threads()}")
     planner, interaction = build_networks(args.arch, 0)
-    envs = VecEnv(EnvConfig(), args.envs, args.workers)
+    config = PPOConfig(n_envs=args.envs, n_steps=args.steps)
+    sim = simulator_only(config.env, args.envs, max(args.steps // 4, 1))
+    local_envs = VecEnv(config.env, args.envs, 0)
+    local = rollouts(planner, interaction, local_envs, config)
+    envs = VecEnv(config.env, args.envs, args.workers)
     try:
-        raw = env_steps_per_s(envs, args.envs, args.steps // 4)
-        config = PPOConfig(n_envs=args.envs, n_steps=args.steps)
-        obs = envs.observe()
-        start = time.perf_counter()
-        low, high = planner.action_low, planner.action_high
-        _rollout(planner, interaction, envs, obs, config, low, high)
-        with_policy = args.envs * args.steps / (time.perf_counter() - start)
+        workers = rollouts(planner, interaction, envs, config)
     finally:
         envs.close()
+    print(f"PPO env steps, {args.envs} envs, {args.steps} steps, {args.arch} policy:")
+    print(line("simulator + observations, this process", sim))
+    print(line("rollout with policy and SLI, this process", local))
+    print(line(f"rollout with policy and SLI, {args.workers} workers", workers))
     print(
-        f"PPO env steps/s, {args.envs} envs over {args.workers} workers: simulator + "
-        f"observations {raw:.0f}; with the policy and SLI in the loop {with_policy:.0f}"
+        f"  ratios: {args.workers} workers / this process {workers[0] / local[0]:.2f}; CPU per "
+        f"step, rollout in this process / simulator alone {local[1] / sim[1]:.2f}"
     )
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
-    rng = np.random.default_rng(0)
-    n = 4096
-    ped = np.zeros((n, 3, 48, 48), np.float16)
-    ped[:, 0, 20:25, 20:25] = 1
-    labels = {
-        "ped_map": ped,
-        "command": rng.random((n, 2), np.float32),
-        "label": (rng.random(n) < 0.1).astype(np.int8),
-    }
-    start = time.perf_counter()
-    train_sli(interaction, labels, SLConfig(epochs=2), seed=0)
-    print(f"SL samples/s (batch 1024, {args.arch}): {2 * n / (time.perf_counter() - start):.0f}")
-    data = {
-        "sensor_map": np.full((n, 48, 48), 100, np.uint8),
-        "ped_map": ped,
-        "goal": rng.random((n, 5), np.float32),
-        "action": rng.random((n, 2), np.float32),
-    }
-    start = time.perf_counter()
-    train_bc(planner, data, BCConfig(epochs=1), seed=0)
-    print(f"BC samples/s (batch 256, {args.arch}): {n / (time.perf_counter() - start):.0f}")
+    if not args.no_sl:
+        rng = np.random.default_rng(0)
+        n = 4096
+        ped = np.zeros((n, 3, 48, 48), np.float16)
+        ped[:, 0, 20:25, 20:25] = 1
+        labels = {
+            "ped_map": ped,
+            "command": rng.random((n, 2), np.float32),
+            "label": (rng.random(n) < 0.1).astype(np.int8),
+        }
+        start = time.perf_counter()
+        train_sli(interaction, labels, SLConfig(epochs=2), seed=0)
+        rate = 2 * n / (time.perf_counter() - start)
+        print(f"SL samples/s (batch 1024, {args.arch}): {rate:.0f}")
+        data = {
+            "sensor_map": np.full((n, 48, 48), 100, np.uint8),
+            "ped_map": ped,
+            "goal": rng.random((n, 5), np.float32),
+            "action": rng.random((n, 2), np.float32),
+        }
+        start = time.perf_counter()
+        train_bc(planner, data, BCConfig(epochs=1), seed=0)
+        print(f"BC samples/s (batch 256, {args.arch}): {n / (time.perf_counter() - start):.0f}")
 
     if args.eval_episodes > 0:
         start = time.perf_counter()
@@ -109,6 +157,7 @@ def main() -> None:
             f"evaluation: {args.eval_episodes} circular episodes (SLI, {args.model.name}) in "
             f"{elapsed:.1f} s with {args.workers} workers ({steps / elapsed:.0f} steps/s)"
         )
+    print(f"ppo_env_steps_per_s={workers[0]:.0f}")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,15 @@
 """Vectorised simulator environments for PPO, stepped in worker processes.
 
-Each environment is a scenario world rendered through `SimObserver`; the learner sends one
-(v, ω, beep probability) per environment and receives the next observations, rewards and
-episode ends. Whether the robot beeps is decided as on the robot (`SimBeeper`: the runtime's
-beep arbiter, each beep sounding for its duration).
-Finished episodes restart at once with the environment's next seed, so every step returns an
-observation to act on. Environments are split over `workers` processes (one per core).
+Each environment is a scenario world rendered through `SimObserver`; each step takes one
+(v, ω, beep probability) and returns the reward and, when the episode ended, its summary.
+Whether the robot beeps is decided as on the robot (`SimBeeper`: the runtime's beep arbiter,
+each beep sounding for its duration). Finished episodes restart at once with the environment's
+next seed, so every step leaves an observation to act on.
+
+Environments are split into consecutive groups over `workers` processes (one per core). A
+rollout runs where its group lives, the policy and the SLI module in the loop there
+(`sli.train.rollout`): the learner sends the networks and the action noise once and gets the
+whole rollout back, so no observation crosses a process boundary per step.
 
 Reward (the authors' reference, per control step):
   +500 on arrival, −500 on a collision (pedestrian or obstacle), −50·(0.7 − d) while the gap d
@@ -16,10 +20,12 @@ Reward (the authors' reference, per control step):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from sli.runtime.interaction import SLI_REACH, Interaction
+from sli.runtime.observation import Observation
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
@@ -83,9 +89,9 @@ class Env:
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self.world.robot[:2] - self.world.goal[:2])))
 
-    def observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        o = self.observer.observe(self.world)
-        return o.sensor_map[0].copy(), o.ped_map[0].copy(), o.goal[0].copy()
+    def observe(self) -> Observation:
+        """The observation of the current world (the observer's arrays: copy to keep it)."""
+        return self.observer.observe(self.world)
 
     def step(self, v: float, omega: float, beep_prob: float) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
@@ -122,29 +128,77 @@ class Env:
         return reward, info
 
 
-def _batch(envs: list[Env]) -> tuple[np.ndarray, ...]:
-    obs = [e.observe() for e in envs]
-    return tuple(np.stack(parts) for parts in zip(*obs, strict=True))
+@dataclass
+class Rollout:
+    """`steps` steps of consecutive environments: arrays [T, n, ...] (values [T + 1, n], the
+    last one bootstrapping the step after), episodes that ended as (step, env index, summary),
+    and each environment's episode counter afterwards."""
+
+    sensor: np.ndarray
+    ped: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    logp: np.ndarray
+    value: np.ndarray
+    reward: np.ndarray
+    done: np.ndarray
+    finished: list[tuple[int, int, dict]] = field(default_factory=list)
+    episodes: list[int] = field(default_factory=list)
+
+    @classmethod
+    def empty(cls, steps: int, first: tuple[np.ndarray, ...]) -> Rollout:
+        """Buffers for `steps` steps of the environments whose observations `first` holds."""
+        n = len(first[0])
+
+        def buffer(*shape: int) -> np.ndarray:
+            return np.empty(shape, np.float32)
+
+        return cls(
+            sensor=buffer(steps, *first[0].shape),
+            ped=buffer(steps, *first[1].shape),
+            goal=buffer(steps, *first[2].shape),
+            action=buffer(steps, n, 2),
+            logp=buffer(steps, n),
+            value=buffer(steps + 1, n),
+            reward=buffer(steps, n),
+            done=buffer(steps, n),
+        )
+
+    @classmethod
+    def join(cls, parts: list[Rollout]) -> Rollout:
+        """The rollouts of consecutive groups as one (environments in index order)."""
+        if len(parts) == 1:
+            return parts[0]
+        names = ("sensor", "ped", "goal", "action", "logp", "value", "reward", "done")
+        arrays = {k: np.concatenate([getattr(p, k) for p in parts], axis=1) for k in names}
+        finished = sorted((f for p in parts for f in p.finished), key=lambda f: f[:2])
+        return cls(**arrays, finished=finished, episodes=[e for p in parts for e in p.episodes])
+
+
+class EnvGroup:
+    """Consecutive environments of one process, and the observations they act on next (kept
+    between rollouts: rendering one again would draw its laser noise again)."""
+
+    def __init__(self, config: EnvConfig, indices: list[int], stride: int, starts: list[int]):
+        self.envs = [Env(config, i, stride, s) for i, s in zip(indices, starts, strict=True)]
+        self.next_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def rollout(self, planner: Any, interaction: Any, noise: Any) -> Rollout:
+        # Torch loads only in the processes that roll out (see sli.train.processes).
+        from sli.train.rollout import collect
+
+        return collect(self, planner, interaction, noise)
 
 
 def _worker(conn, config: EnvConfig, indices: list[int], stride: int, starts: list[int]) -> None:
-    envs = [Env(config, i, stride, s) for i, s in zip(indices, starts, strict=True)]
+    group = EnvGroup(config, indices, stride, starts)
     while True:
         message = conn.recv()
         if message[0] == "close":
             conn.close()
             return
-        if message[0] == "observe":
-            conn.send(_batch(envs))
-            continue
-        _, actions, beep_probs = message
-        results = [
-            e.step(float(a[0]), float(a[1]), float(b))
-            for e, a, b in zip(envs, actions, beep_probs, strict=True)
-        ]
-        rewards = np.array([r for r, _ in results], np.float32)
-        infos = [info for _, info in results]
-        conn.send((_batch(envs), rewards, infos, [e.episode for e in envs]))
+        _, planner, interaction, noise = message
+        conn.send(group.rollout(planner, interaction, noise))
 
 
 class VecEnv:
@@ -156,12 +210,12 @@ class VecEnv:
         self.n = n
         self.starts = list(starts or [0] * n)
         self.episodes = list(self.starts)
-        groups = [list(range(w, n, max(workers, 1))) for w in range(max(workers, 1))]
-        self.groups = [g for g in groups if g]
-        self._local: list[Env] | None = None
+        blocks = np.array_split(np.arange(n), max(workers, 1))
+        self.groups = [[int(i) for i in b] for b in blocks if len(b)]
+        self._local: EnvGroup | None = None
         self._conns, self._procs = [], []
         if workers == 0:
-            self._local = [Env(config, i, n, self.starts[i]) for i in range(n)]
+            self._local = EnvGroup(config, list(range(n)), n, self.starts)
             return
         context = worker_context()
         for group in self.groups:
@@ -172,48 +226,21 @@ class VecEnv:
             self._conns.append(parent)
             self._procs.append(proc)
 
-    def observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def rollout(self, planner: Any, interaction: Any, noise: Any) -> Rollout:
+        """`len(noise)` steps of every environment with the planner sampling its actions from
+        `noise` [T, n, 2] (standard normal) and `interaction` deciding the beeps."""
         if self._local is not None:
-            return _batch(self._local)
-        for c in self._conns:
-            c.send(("observe",))
-        return self._merge([c.recv() for c in self._conns])
+            rollout = self._local.rollout(planner, interaction, noise)
+        else:
+            for c, g in zip(self._conns, self.groups, strict=True):
+                c.send(("rollout", planner, interaction, noise[:, g[0] : g[-1] + 1]))
+            rollout = Rollout.join([c.recv() for c in self._conns])
+        self.episodes = list(rollout.episodes)
+        return rollout
 
-    def step(self, actions: np.ndarray, beep_probs: np.ndarray):
-        """(observations, rewards [n], infos [n] (dict for a finished episode, else None))."""
-        if self._local is not None:
-            results = [
-                e.step(float(a[0]), float(a[1]), float(b))
-                for e, a, b in zip(self._local, actions, beep_probs, strict=True)
-            ]
-            self.episodes = [e.episode for e in self._local]
-            return (
-                _batch(self._local),
-                np.array([r for r, _ in results], np.float32),
-                [i for _, i in results],
-            )
-        for c, g in zip(self._conns, self.groups, strict=True):
-            c.send(("step", actions[g], beep_probs[g]))
-        replies = [c.recv() for c in self._conns]
-        obs = self._merge([r[0] for r in replies])
-        rewards = np.zeros(self.n, np.float32)
-        infos: list = [None] * self.n
-        for (_, rew, inf, eps), g in zip(replies, self.groups, strict=True):
-            rewards[g] = rew
-            for k, i in enumerate(g):
-                infos[i] = inf[k]
-                self.episodes[i] = eps[k]
-        return obs, rewards, infos
-
-    def _merge(self, parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
-        out = []
-        for k in range(3):
-            first = parts[0][k]
-            merged = np.empty((self.n, *first.shape[1:]), first.dtype)
-            for part, g in zip(parts, self.groups, strict=True):
-                merged[g] = part[k]
-            out.append(merged)
-        return tuple(out)
+    @property
+    def worker_pids(self) -> list[int]:
+        return [p.pid for p in self._procs]
 
     def close(self) -> None:
         for c in self._conns:

@@ -108,12 +108,10 @@ def train_ppo(
     torch.manual_seed(seed + iteration)
     envs = VecEnv(config.env, config.n_envs, workers, starts)
     rows = _read_rows(csv_path, iteration)
-    low, high = planner.action_low, planner.action_high
     try:
-        obs = envs.observe()
         while iteration < config.iterations:
             start = time.monotonic()
-            batch, finished, obs = _rollout(planner, interaction, envs, obs, config, low, high)
+            batch, finished = _rollout(planner, interaction, envs, config)
             rollout_s = time.monotonic() - start
             critic_only = iteration < config.value_warmup
             losses = _update(planner, actor_opt, critic_opt, batch, config, rng, critic_only)
@@ -175,54 +173,31 @@ def _mean_field(rows: list[dict], key: str) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-@torch.no_grad()
-def _rollout(planner, interaction, envs: VecEnv, obs, config: PPOConfig, low, high):
+def _rollout(planner, interaction, envs: VecEnv, config: PPOConfig):
     n, T = config.n_envs, config.n_steps
-    sensors = np.empty((T, *obs[0].shape), np.float32)
-    peds = np.empty((T, *obs[1].shape), np.float32)
-    goals = np.empty((T, *obs[2].shape), np.float32)
-    actions = np.empty((T, n, 2), np.float32)
-    logps = np.empty((T, n), np.float32)
-    values = np.empty((T + 1, n), np.float32)
-    rewards = np.empty((T, n), np.float32)
-    dones = np.empty((T, n), np.float32)
-    finished = []
-    for t in range(T):
-        sensors[t], peds[t], goals[t] = obs
-        s, p, g = (torch.from_numpy(a) for a in obs)
-        dist, value = planner.distribution(s, p, g)
-        a = dist.sample()
-        logps[t] = dist.log_prob(a).sum(-1).numpy()
-        values[t] = value.numpy()
-        actions[t] = a.numpy()
-        executed = torch.max(torch.min(a, high), low)
-        beep_probs = interaction.beep_probability(p, executed)[:, 0].numpy()
-        obs, r, infos = envs.step(executed.numpy(), beep_probs)
-        rewards[t] = r
-        dones[t] = [info is not None for info in infos]
-        finished.extend(info for info in infos if info is not None)
-    s, p, g = (torch.from_numpy(a) for a in obs)
-    values[T] = planner(s, p, g)[1].numpy()
+    # One standard normal [n, 2] per step, drawn as Normal.sample() would draw it each step.
+    noise = torch.stack([torch.randn(n, 2) for _ in range(T)])
+    r = envs.rollout(planner, interaction, noise)
     advantages = np.zeros((T, n), np.float32)
     last = np.zeros(n, np.float32)
-    scaled = rewards * config.reward_scale
+    scaled = r.reward * config.reward_scale
     for t in reversed(range(T)):
-        keep = 1.0 - dones[t]
-        delta = scaled[t] + config.gamma * values[t + 1] * keep - values[t]
+        keep = 1.0 - r.done[t]
+        delta = scaled[t] + config.gamma * r.value[t + 1] * keep - r.value[t]
         last = delta + config.gamma * config.gae_lambda * keep * last
         advantages[t] = last
-    returns = advantages + values[:T]
+    returns = advantages + r.value[:T]
     flat = lambda a: torch.from_numpy(a.reshape(T * n, *a.shape[2:]))  # noqa: E731
     batch = {
-        "sensor": flat(sensors),
-        "ped": flat(peds),
-        "goal": flat(goals),
-        "action": flat(actions),
-        "logp": flat(logps),
+        "sensor": flat(r.sensor),
+        "ped": flat(r.ped),
+        "goal": flat(r.goal),
+        "action": flat(r.action),
+        "logp": flat(r.logp),
         "adv": flat(advantages),
         "ret": flat(returns),
     }
-    return batch, finished, obs
+    return batch, [info for _, _, info in r.finished]
 
 
 def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, critic_only: bool):

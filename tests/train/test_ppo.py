@@ -1,6 +1,7 @@
 """PPO on a trivially easy scenario (no pedestrians, goal 1 m straight ahead, 2.5 s to get
 there) turns a fresh planner that drives too slowly into one that arrives; resuming continues
-from the saved state; vectorised environments over processes match in-process ones."""
+from the saved state; rollouts over worker processes match in-process ones and sample the
+actions that `Normal.sample()` would."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ import torch
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
-from sli.train.envs import Env, EnvConfig, VecEnv
+from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
 from sli.train.ppo import PPOConfig, train_ppo
+from sli.train.rollout import collect
 
 EASY = dataclasses.replace(
     SimParams(),
@@ -36,7 +38,8 @@ def success_rate(planner, episodes: int = 6) -> float:
     for i in range(episodes):
         env = Env(config, i, episodes)
         while True:
-            s, p, g = (torch.from_numpy(a[None]) for a in env.observe())
+            o = env.observe()
+            s, p, g = (torch.from_numpy(a) for a in (o.sensor_map, o.ped_map, o.goal))
             with torch.no_grad():
                 v, w = planner.action_mean(s, p, g)[0].tolist()
             _, info = env.step(v, w, 0.0)
@@ -109,22 +112,51 @@ def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
     assert success_rate(trained) >= 0.5
 
 
-def test_vectorised_envs_match_in_process_envs():
+def test_rollout_actions_are_what_normal_sample_draws():
+    mean, std = torch.rand(4, 2), torch.tensor([0.1, 0.3])
+    torch.manual_seed(3)
+    sampled = torch.distributions.Normal(mean, std.expand_as(mean)).sample()
+    torch.manual_seed(3)
+    assert torch.equal(torch.randn(4, 2) * std.expand_as(mean) + mean, sampled)
+
+
+def test_rollouts_over_workers_match_in_process_rollouts():
     config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=2))
-    actions = np.tile(np.array([[0.5, 0.2]], np.float32), (4, 1))
-    beep_probs = np.array([0.9, 0.0, 0.0, 0.9], np.float32)
+    planner, interaction = build_networks("compact", 1)
+    noise = torch.randn(12, 4, 2, generator=torch.Generator().manual_seed(4))
     results = []
     for workers in (0, 2):
         envs = VecEnv(config, 4, workers)
         try:
-            first = envs.observe()
-            steps = [envs.step(actions, beep_probs) for _ in range(3)]
+            results.append([envs.rollout(planner, interaction, noise[k : k + 6]) for k in (0, 6)])
+            assert envs.episodes == results[-1][-1].episodes
         finally:
             envs.close()
-        results.append((first, steps))
-    (a_first, a_steps), (b_first, b_steps) = results
-    for x, y in zip(a_first, b_first, strict=True):
-        assert np.array_equal(x, y)
-    for (oa, ra, _), (ob, rb, _) in zip(a_steps, b_steps, strict=True):
-        assert np.array_equal(ra, rb)
-        assert all(np.array_equal(x, y) for x, y in zip(oa, ob, strict=True))
+    for local, remote in zip(*results, strict=True):
+        assert np.array_equal(local.sensor[0], remote.sensor[0])
+        assert np.array_equal(local.done, remote.done)
+        assert [f[:2] for f in local.finished] == [f[:2] for f in remote.finished]
+        for name in ("sensor", "ped", "goal", "action", "logp", "value", "reward"):
+            # batches of 4 and of 2 may round the last bit differently
+            np.testing.assert_allclose(getattr(local, name), getattr(remote, name), atol=1e-4)
+    first = results[0][0]
+    assert first.finished, "the easy episodes end within 12 steps"
+    assert first.value.shape == (7, 4) and first.sensor.shape == (6, 4, 1, 48, 48)
+    # the second rollout starts where the first left off, not from a fresh observation
+    assert not np.array_equal(results[0][1].sensor[0], first.sensor[0])
+    # step 0 of the first rollout: the planner's mean moved by its std times the noise
+    with torch.no_grad():
+        mean, _ = planner(*(torch.from_numpy(a[0]) for a in (first.sensor, first.ped, first.goal)))
+        expected = noise[0] * planner.log_std.exp() + mean
+    np.testing.assert_allclose(first.action[0], expected.numpy(), atol=1e-6)
+
+
+def test_a_group_renders_each_observation_once():
+    group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
+    planner, interaction = build_networks("compact", 1)
+    first = collect(group, planner, interaction, torch.zeros(3, 2, 2))
+    kept = tuple(a.copy() for a in group.next_obs)
+    second = collect(group, planner, interaction, torch.zeros(1, 2, 2))
+    for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
+        assert np.array_equal(a, b)
+    assert first.reward.shape == (3, 2)
