@@ -17,15 +17,19 @@ from sli.export.calibration import CalibrationError
 from sli.export.pipeline import (
     DEFAULT_GATE_EPISODES,
     DEFAULT_SIM_EPISODES,
+    MAX_EPISODES,
     ExportInputError,
     Int8Options,
     export_checkpoint,
 )
 from sli.models import CheckpointError
+from sli.options.numbers import integer
+from sli.options.parser import OneLineParser
+from sli.train.processes import MAX_WORKERS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="sli-export",
         description="Export a checkpoint to one ONNX model (planner + interaction head, spec v1 "
         "inputs and outputs, metadata), verified against torch before it is written; with "
@@ -61,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--calibration-episodes",
-        type=int,
+        type=integer(0, MAX_EPISODES),
         default=DEFAULT_SIM_EPISODES,
         metavar="N",
         help="simulator episodes driven by the FP32 model whose observations are calibration "
@@ -69,31 +73,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--gate-episodes",
-        type=int,
+        type=integer(1, MAX_EPISODES),
         default=DEFAULT_GATE_EPISODES,
         metavar="N",
         help="closed-loop gate: episodes 0..N-1 of each scenario with both models; success, "
         f"PedColl and beep rate must agree within 0.01 (default {DEFAULT_GATE_EPISODES})",
     )
     parser.add_argument(
-        "--gate-workers", type=int, default=2, metavar="W", help="processes for the gate (2)"
+        "--gate-workers",
+        type=integer(1, MAX_WORKERS),
+        default=2,
+        metavar="W",
+        help="processes for the gate (2)",
     )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    int8 = None
-    if args.int8:
-        int8 = Int8Options(
-            tuple(args.calibration),
-            args.calibration_episodes,
-            args.gate_episodes,
-            args.gate_workers,
-        )
     try:
         if args.calibration and not args.int8:
             raise ExportInputError("--calibration needs --int8")
+        int8 = None
+        if args.int8:
+            int8 = Int8Options(
+                tuple(args.calibration),
+                args.calibration_episodes,
+                args.gate_episodes,
+                args.gate_workers,
+            )
         report = export_checkpoint(
             args.source, args.output, dynamic_batch=args.dynamic_batch, int8=int8, progress=print
         )

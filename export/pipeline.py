@@ -16,10 +16,12 @@ from sli.export.probes import Batch
 from sli.models import load_checkpoint
 from sli.models.atomic import atomic_write
 from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.train.processes import MAX_WORKERS
 
 ONNX_SUFFIX = ".onnx"
 DEFAULT_SIM_EPISODES = 20  # calibration episodes, scenarios alternating: about 500 observations
 DEFAULT_GATE_EPISODES = 500  # episodes 0..499 of each scenario, as Table II
+MAX_EPISODES = 100_000  # per scenario and model: days of simulation on two cores
 
 
 class ExportInputError(ValueError):
@@ -34,6 +36,14 @@ class Int8Options:
     sim_episodes: int = DEFAULT_SIM_EPISODES
     gate_episodes: int = DEFAULT_GATE_EPISODES
     gate_workers: int = 2
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.sim_episodes <= MAX_EPISODES:
+            raise ExportInputError(f"calibration episodes must be in [0, {MAX_EPISODES}]")
+        if not 1 <= self.gate_episodes <= MAX_EPISODES:
+            raise ExportInputError(f"gate episodes must be in [1, {MAX_EPISODES}]")
+        if not 1 <= self.gate_workers <= MAX_WORKERS:
+            raise ExportInputError(f"gate workers must be in [1, {MAX_WORKERS}]")
 
 
 @dataclass
@@ -143,12 +153,5 @@ def _check_arguments(source: Path, out: Path, int8: Int8Options | None) -> None:
         raise ExportInputError(f"{out}: directory {out.parent} does not exist")
     if out.exists() and source.exists() and out.resolve() == source.resolve():
         raise ExportInputError(f"{out}: output would overwrite its source")
-    if int8 is None:
-        return
-    if int8.gate_episodes < 1 or int8.gate_workers < 1 or int8.sim_episodes < 0:
-        raise ExportInputError(
-            "--gate-episodes and --gate-workers must be at least 1, --calibration-episodes at "
-            "least 0"
-        )
-    if not int8.calibration and int8.sim_episodes == 0:
+    if int8 is not None and not int8.calibration and int8.sim_episodes == 0:
         raise CalibrationError("no calibration data: give --calibration or calibration episodes")

@@ -113,7 +113,8 @@ def test_bad_calibration_files_are_refused(tmp_path, checkpoint, case):
     [
         (["--calibration", "c.npz"], "--calibration needs --int8"),
         (["--int8", "--calibration-episodes", "0"], "no calibration data"),
-        (["--int8", "--gate-episodes", "0"], "--gate-episodes and --gate-workers"),
+        (["--int8", "--gate-episodes", "0"], "--gate-episodes: expected an integer in [1, "),
+        (["--int8", "--gate-workers", "nan"], "--gate-workers: expected an integer"),
         (["-o", "missing-dir/model.onnx"], "does not exist"),
     ],
 )
