@@ -24,7 +24,7 @@ from sli.export.probes import random_probes, verification_probes
 from sli.export.quantize import quantize_int8
 from sli.models import ARCHS, FusedPolicy, build_networks
 from sli.runtime.policy import session_options
-from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
+from sli.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
 
 
 def time_calls(call: Callable[[], object], runs: int, warmup: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 from timing import wall_and_cpu_us
 
 from sli.runtime.observation import ObservationBuilder
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 
 def ray_march_sensor_map(

@@ -19,7 +19,7 @@ from sli.export.probes import Batch, concat, verification_probes
 from sli.export.quantize import quantize_int8
 from sli.export.verify import structure_problems, verify_fp32
 from sli.models import Checkpoint
-from sli.runtime.spec import INPUT_NAMES, ObsSpec
+from sli.spec import INPUT_NAMES, ObsSpec
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from sli.export.probes import Batch
 from sli.export.verify import make_session, run_session
-from sli.runtime.spec import OUTPUT_NAMES
+from sli.spec import OUTPUT_NAMES
 from sli.sim.metrics import aggregate
 from sli.sim.params import SimParams
 from sli.train.evaluate import evaluate

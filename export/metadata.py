@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from sli.models import Checkpoint, code_version
-from sli.runtime.spec import ObsSpec
+from sli.spec import ObsSpec
 
 ARCH = "sli.arch"
 BATCH = "sli.batch"

@@ -17,7 +17,7 @@ import onnx
 import torch
 
 from sli.models import FusedPolicy
-from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, ObsSpec
+from sli.spec import INPUT_NAMES, OUTPUT_NAMES, ObsSpec
 
 OPSET = 18
 

@@ -15,7 +15,7 @@ from sli.export.calibration import CalibrationError, load_calibration_sources
 from sli.export.probes import Batch
 from sli.models import load_checkpoint
 from sli.models.atomic import atomic_write
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 from sli.train.processes import MAX_WORKERS
 
 ONNX_SUFFIX = ".onnx"

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from sli.runtime.spec import INPUT_NAMES, SPEC_V1, ObsSpec
+from sli.spec import INPUT_NAMES, SPEC_V1, ObsSpec
 
 Batch = dict[str, np.ndarray]  # input name -> [N, ...] float32
 

@@ -19,7 +19,7 @@ from onnxruntime.quantization import (
 )
 
 from sli.export.probes import Batch
-from sli.runtime.spec import INPUT_NAMES
+from sli.spec import INPUT_NAMES
 
 
 class _Observations(CalibrationDataReader):

@@ -19,7 +19,7 @@ from onnx.reference import ReferenceEvaluator
 
 from sli.export.probes import Batch
 from sli.models import FusedPolicy
-from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, ObsSpec
+from sli.spec import INPUT_NAMES, OUTPUT_NAMES, ObsSpec
 
 TOLERANCE = 1e-4
 REFERENCE_PROBES = 3

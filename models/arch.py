@@ -6,7 +6,7 @@ import torch
 
 from sli.models.interaction import InteractionConfig, InteractionNet
 from sli.models.planning import PlanningConfig, PlanningNet
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 ARCHS: dict[str, tuple[PlanningConfig, InteractionConfig]] = {
     "paper": (PlanningConfig.paper(), InteractionConfig.paper()),

@@ -36,7 +36,7 @@ from sli.models.fused import FusedPolicy
 from sli.models.interaction import InteractionConfig, InteractionNet
 from sli.models.planning import PlanningConfig, PlanningNet
 from sli.models.provenance import Provenance
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 FORMAT_TAG = "sli-checkpoint"
 FORMAT_VERSION = 1

@@ -1,6 +1,6 @@
 """The inference graph that `sli-export` writes: both networks, one call per tick.
 
-Inputs and outputs follow spec v1 (sli.runtime.spec.INPUT_NAMES / OUTPUT_NAMES): the planner's
+Inputs and outputs follow spec v1 (sli.spec.INPUT_NAMES / OUTPUT_NAMES): the planner's
 deterministic action feeds the interaction head, exactly as the runtime uses them.
 """
 

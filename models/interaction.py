@@ -21,7 +21,7 @@ from torch import Tensor, nn
 from sli.models.blocks import conv_stack, conv_stack_output_size
 from sli.models.configs import DictConfig
 from sli.models.planning import ACTION_DIM, PED_CHANNELS
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 BEEP_CLASS = 1
 

@@ -16,7 +16,7 @@ from torch.distributions import Normal
 
 from sli.models.blocks import conv_stack, conv_stack_output_size
 from sli.models.configs import DictConfig
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 ACTION_DIM = 2  # (v, ω)
 SENSOR_CHANNELS = 1

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sli.drivers.base import Odometry, Scan, Tracks
-from sli.runtime.spec import INPUT_NAMES, SPEC_V1, ObsSpec
+from sli.spec import INPUT_NAMES, SPEC_V1, ObsSpec
 
 Pose = tuple[float, float, float]
 

@@ -20,7 +20,7 @@ import numpy as np
 import onnxruntime as ort
 
 from sli.runtime.observation import Observation
-from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1, ObsSpec
+from sli.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1, ObsSpec
 
 SPEC_KEY = "sli.obs_spec"
 ACTION_SHAPE = (1, 2)

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan, Tracks
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 CONTACTS = ("bumper", "cliff", "wheel_drop")
 # The longest a reading may be stale before the robot stops: at the top speed of 0.6 m/s a

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 from sli.train import arrays
 from sli.train.arrays import Columns, DataError
 from sli.train.oracle import REASONS

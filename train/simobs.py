@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from sli.runtime.observation import Observation, ObservationBuilder
-from sli.runtime.spec import SPEC_V1, ObsSpec
 from sli.sim.world import World
+from sli.spec import SPEC_V1, ObsSpec
 
 
 class SimObserver:

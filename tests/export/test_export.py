@@ -23,7 +23,7 @@ from sli.export.probes import structured_probes, verification_probes
 from sli.export.verify import run_torch
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
 from sli.models.atomic import atomic_write
-from sli.runtime.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
+from sli.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1
 
 
 def write_checkpoint(path: Path, arch: str, seed: int = 0, gain: float = 1.0) -> Path:

@@ -14,7 +14,7 @@ from test_export_cli import assert_refused, run
 from sli.export import CalibrationError, load_calibration, save_calibration
 from sli.export.probes import random_probes
 from sli.models import build_networks, make_provenance, save_checkpoint
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 
 def _npz(**changes: object) -> Callable[[Path], None]:

@@ -19,7 +19,7 @@ from sli.export.gate import closed_loop_gate
 from sli.export.pipeline import Int8Options
 from sli.export.probes import concat, random_probes, structured_probes, verification_probes
 from sli.models import build_networks, make_provenance, save_checkpoint
-from sli.runtime.spec import INPUT_NAMES
+from sli.spec import INPUT_NAMES
 
 RECORDING = DATA / "olin_urg04lx.mcap"  # real URG-04LX scans
 

@@ -18,7 +18,7 @@ from sli.models import (
     arch_name,
     build_networks,
 )
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 
 def observations(batch: int, seed: int = 0, scale: float = 1.0) -> tuple[torch.Tensor, ...]:

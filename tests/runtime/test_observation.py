@@ -11,7 +11,7 @@ import pytest
 
 from sli.drivers.base import Odometry, Scan, Tracks
 from sli.runtime.observation import Observation, ObservationBuilder, wrap_angle
-from sli.runtime.spec import INPUT_NAMES, SPEC_V1
+from sli.spec import INPUT_NAMES, SPEC_V1
 
 FREE, OCC, UNK, FOOT = SPEC_V1.free, SPEC_V1.occupied, SPEC_V1.unknown, SPEC_V1.footprint
 FOOTPRINT_CELLS = [(23, 23), (23, 24), (24, 23), (24, 24)]  # centres 0.088 m from the robot

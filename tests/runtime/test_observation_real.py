@@ -16,7 +16,7 @@ from locations import ROOT
 from rosbags.highlevel import AnyReader
 
 from sli.runtime.observation import ObservationBuilder
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 FREE, OCC, UNK = SPEC_V1.free, SPEC_V1.occupied, SPEC_V1.unknown
 RES, HALF, SIZE = SPEC_V1.resolution, SPEC_V1.half_extent, SPEC_V1.map_size

@@ -14,7 +14,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.policy import Policy, PolicyError
-from sli.runtime.spec import SPEC_V1, ObsSpec
+from sli.spec import SPEC_V1, ObsSpec
 
 SHAPES = {
     "sensor_map": [1, 1, 48, 48],

@@ -13,7 +13,7 @@ import pytest
 
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.policy import Policy
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 BIN = Path(sys.executable).parent
 

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from sli.runtime.spec import SPEC_V1
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world, make_world
+from sli.spec import SPEC_V1
 
 
 def _drive(world, expert):

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sli.spec.robot import ROBOT_RADIUS, V_MAX, V_MIN, W_MAX, W_MIN
+
 OBS_SPEC_VERSION = "v1"
 
 
@@ -21,12 +23,12 @@ class ObsSpec:
     occupied: float = 0.0
     unknown: float = 0.78
     footprint: float = 0.39
-    robot_radius: float = 0.17  # m, Kobuki
+    robot_radius: float = ROBOT_RADIUS  # m
     pedestrian_radius: float = 0.3  # m, disk drawn in ped_map channel 0
-    v_min: float = 0.0
-    v_max: float = 0.6
-    w_min: float = -0.9
-    w_max: float = 0.9
+    v_min: float = V_MIN
+    v_max: float = V_MAX
+    w_min: float = W_MIN
+    w_max: float = W_MAX
     goal_dim: int = 5  # goal x, goal y (robot frame), goal yaw (relative), v, ω
 
     @property

@@ -1,0 +1,37 @@
+"""The contract every package shares: observation spec v1 and the robot's constants.
+
+A leaf: it imports nothing but the standard library, so models, export, training, the simulator,
+the drivers and the runtime can all depend on it without depending on each other.
+"""
+
+from sli.spec.observation import INPUT_NAMES, OBS_SPEC_VERSION, OUTPUT_NAMES, SPEC_V1, ObsSpec
+from sli.spec.robot import (
+    ROBOT_RADIUS,
+    V_ACCEL,
+    V_DECEL,
+    V_MAX,
+    V_MIN,
+    W_ACCEL,
+    W_DECEL,
+    W_MAX,
+    W_MIN,
+    WHEELBASE,
+)
+
+__all__ = [
+    "INPUT_NAMES",
+    "OBS_SPEC_VERSION",
+    "OUTPUT_NAMES",
+    "ROBOT_RADIUS",
+    "SPEC_V1",
+    "V_ACCEL",
+    "V_DECEL",
+    "V_MAX",
+    "V_MIN",
+    "WHEELBASE",
+    "W_ACCEL",
+    "W_DECEL",
+    "W_MAX",
+    "W_MIN",
+    "ObsSpec",
+]
