@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan, Tracks
-from sli.spec import SPEC_V1
+from sli.spec import SPEC_V1, V_ACCEL, V_DECEL, W_ACCEL, W_DECEL, ramp
 
 CONTACTS = ("bumper", "cliff", "wheel_drop")
 # The longest a reading may be stale before the robot stops: at the top speed of 0.6 m/s a
@@ -29,10 +29,10 @@ class SafetyConfig:
     v_max: float = SPEC_V1.v_max
     w_min: float = SPEC_V1.w_min  # rad/s
     w_max: float = SPEC_V1.w_max
-    v_accel: float = 0.5  # m/s², while |v| grows
-    v_decel: float = 0.6  # m/s², while |v| shrinks
-    w_accel: float = 3.5  # rad/s², while |ω| grows
-    w_decel: float = 4.2  # rad/s², while |ω| shrinks
+    v_accel: float = V_ACCEL  # m/s², while |v| grows
+    v_decel: float = V_DECEL  # m/s², while |v| shrinks
+    w_accel: float = W_ACCEL  # rad/s², while |ω| grows
+    w_decel: float = W_DECEL  # rad/s², while |ω| shrinks
     max_dt_s: float = 0.1  # a longer gap between ticks ramps as if it were this long
     scan_timeout_s: float = 0.2
     odometry_timeout_s: float = 0.1
@@ -161,8 +161,8 @@ class SafetySupervisor:
         if reasons:
             self._v = self._omega = 0.0
             return SafeCommand(0.0, 0.0, True, self._reasons, warnings)
-        v = _ramp(self._v, min(max(v, cfg.v_min), cfg.v_max), cfg.v_accel, cfg.v_decel, dt)
-        omega = _ramp(
+        v = ramp(self._v, min(max(v, cfg.v_min), cfg.v_max), cfg.v_accel, cfg.v_decel, dt)
+        omega = ramp(
             self._omega, min(max(omega, cfg.w_min), cfg.w_max), cfg.w_accel, cfg.w_decel, dt
         )
         self._v, self._omega = v, omega
@@ -215,11 +215,3 @@ class SafetySupervisor:
 def _stale(reading: Scan | Odometry | Tracks | None, now_ns: int, timeout_s: float) -> bool:
     """Missing, or older than the timeout (a stamp from the future counts as fresh)."""
     return reading is None or now_ns - reading.stamp_ns > timeout_s * 1e9
-
-
-def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
-    """Move from `current` toward `target` by at most accel·dt while the magnitude grows and
-    decel·dt while it shrinks (or the sign flips)."""
-    growing = (current >= 0.0 and target >= current) or (current <= 0.0 and target <= current)
-    step = (accel if growing else decel) * dt
-    return current + min(max(target - current, -step), step)

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 
+from sli import spec
+
 SCENARIOS = ("random", "circular", "replay")
 ARRIVAL_MODES = ("repick", "stop")
 PED_LASER_MODELS = ("legs", "discs")
@@ -26,15 +28,15 @@ class SimParams:
     ped_period: float = 0.1  # s, pedestrians re-plan (ORCA + ERVO) at this period
     max_steps: int = 200  # control steps before an episode times out
 
-    # --- robot (Kobuki / TurtleBot 2) ---
-    robot_radius: float = 0.17  # m
-    v_min: float = 0.0  # m/s (no reversing: no rear sensors)
-    v_max: float = 0.6  # m/s
-    w_max: float = 0.9  # rad/s, symmetric bound on the yaw rate
-    accel_v: float = 0.5  # m/s², speeding up
-    decel_v: float = 0.6  # m/s², slowing down
-    accel_w: float = 3.5  # rad/s², yaw rate growing in magnitude
-    decel_w: float = 4.2  # rad/s², yaw rate shrinking in magnitude
+    # --- robot (Kobuki / TurtleBot 2; the defaults are the robot's, `sli.spec.robot`) ---
+    robot_radius: float = spec.ROBOT_RADIUS  # m
+    v_min: float = spec.V_MIN  # m/s (no reversing: no rear sensors)
+    v_max: float = spec.V_MAX  # m/s
+    w_max: float = spec.W_MAX  # rad/s, symmetric bound on the yaw rate
+    accel_v: float = spec.V_ACCEL  # m/s², speeding up
+    decel_v: float = spec.V_DECEL  # m/s², slowing down
+    accel_w: float = spec.W_ACCEL  # rad/s², yaw rate growing in magnitude
+    decel_w: float = spec.W_DECEL  # rad/s², yaw rate shrinking in magnitude
     goal_tolerance: float = 0.3  # m, success when the robot centre is this close to the goal
     odom_noise_v: float = 0.0  # relative std of each travelled distance increment
     odom_noise_w: float = 0.0  # relative std of each heading increment

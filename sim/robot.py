@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from sli.sim.params import SimParams
+from sli.spec import ramp
 
 
 def clamp_command(params: SimParams, v: float, omega: float) -> tuple[float, float]:
@@ -25,14 +26,6 @@ def clamp_command(params: SimParams, v: float, omega: float) -> tuple[float, flo
     )
 
 
-def _ramp(current: float, target: float, up: float, down: float, dt: float) -> float:
-    """One fine step from `current` towards `target`: growing magnitudes (same sign) are limited
-    by `up`, everything else (slowing down, reversing through zero) by `down`."""
-    growing = current * target >= 0.0 and abs(target) > abs(current)
-    limit = (up if growing else down) * dt
-    return current + min(max(target - current, -limit), limit)
-
-
 def integrate(
     state: np.ndarray, command: tuple[float, float], steps: int, params: SimParams
 ) -> np.ndarray:
@@ -43,8 +36,8 @@ def integrate(
     cv, cw = command
     out = np.empty((steps, 5))
     for k in range(steps):
-        v = _ramp(v, cv, params.accel_v, params.decel_v, dt)
-        w = _ramp(w, cw, params.accel_w, params.decel_w, dt)
+        v = ramp(v, cv, params.accel_v, params.decel_v, dt)
+        w = ramp(w, cw, params.accel_w, params.decel_w, dt)
         if abs(w) < 1e-9:
             x += v * math.cos(yaw) * dt
             y += v * math.sin(yaw) * dt

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-from sli.drivers.kobuki.codec import WHEELBASE_M, BaseControl
+from sli.drivers.kobuki.codec import BaseControl
+from sli.spec import WHEELBASE
 
 _EPS = 1e-4
 _INT16_MIN, _INT16_MAX = -32768, 32767
@@ -15,7 +16,7 @@ def _int16(x: float) -> int:
     return int(min(max(x, _INT16_MIN), _INT16_MAX))
 
 
-def base_control(v: float, omega: float, wheelbase: float = WHEELBASE_M) -> BaseControl:
+def base_control(v: float, omega: float, wheelbase: float = WHEELBASE) -> BaseControl:
     """(v m/s, ω rad/s) → base control. `speed` is the outer wheel's speed on an arc."""
     if not (math.isfinite(v) and math.isfinite(omega)):
         raise ValueError(f"velocity must be finite, got v={v} omega={omega}")
@@ -29,7 +30,7 @@ def base_control(v: float, omega: float, wheelbase: float = WHEELBASE_M) -> Base
     return BaseControl(_int16(speed), _int16(radius))
 
 
-def body_velocity(cmd: BaseControl, wheelbase: float = WHEELBASE_M) -> tuple[float, float]:
+def body_velocity(cmd: BaseControl, wheelbase: float = WHEELBASE) -> tuple[float, float]:
     """Inverse of `base_control` (up to rounding): what the base does with a command."""
     if cmd.radius == 0:
         return cmd.speed / 1000.0, 0.0

@@ -27,7 +27,6 @@ from dataclasses import dataclass, replace
 
 from sli.drivers.kobuki.codec import (
     METRES_PER_TICK,
-    WHEELBASE_M,
     BaseControl,
     BasicSensor,
     CliffAdc,
@@ -52,6 +51,7 @@ from sli.drivers.kobuki.parser import FrameParser, command_parser
 from sli.drivers.pty_device import PtyDevice, PtyEmulator
 from sli.options.numbers import MAX_DURATION_S, real
 from sli.options.parser import OneLineParser
+from sli.spec import WHEELBASE
 
 MAX_V = 0.7  # m/s, hardware maxima
 MAX_OMEGA = math.pi  # rad/s (180 deg/s)
@@ -238,7 +238,7 @@ class KobukiEmulator(PtyEmulator):
             v, omega = self.motion(v, omega, dt)
         if self.inputs.wheel_drop:
             v, omega = 0.0, 0.0  # the motors cut out with a wheel off the ground
-        half = 0.5 * WHEELBASE_M * omega
+        half = 0.5 * WHEELBASE * omega
         self._ticks[0] += (v - half) * dt / METRES_PER_TICK
         self._ticks[1] += (v + half) * dt / METRES_PER_TICK
         mid = self.yaw + 0.5 * omega * dt

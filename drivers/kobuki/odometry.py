@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 from sli.drivers.base import Odometry
-from sli.drivers.kobuki.codec import METRES_PER_TICK, WHEELBASE_M
+from sli.drivers.kobuki.codec import METRES_PER_TICK
+from sli.spec import WHEELBASE
 
 MAX_WHEEL_SPEED = 0.7  # m/s, hardware maximum
 
@@ -34,7 +35,7 @@ class KobukiOdometry:
     """
 
     def __init__(
-        self, metres_per_tick: float = METRES_PER_TICK, wheelbase: float = WHEELBASE_M
+        self, metres_per_tick: float = METRES_PER_TICK, wheelbase: float = WHEELBASE
     ) -> None:
         self._k = metres_per_tick
         self._b = wheelbase

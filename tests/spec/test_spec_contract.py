@@ -1,12 +1,52 @@
-"""The contract package: that every package takes its numbers from it."""
+"""The contract package: its motion helper, and that every package takes its numbers from it."""
 
 from __future__ import annotations
 
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
 from sli import spec
-from sli.spec import SPEC_V1
+from sli.runtime.safety import SafetyConfig
+from sli.sim.params import SimParams
+from sli.spec import SPEC_V1, ramp
+
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+
+
+def test_ramp_limits_growth_by_up_and_everything_else_by_down():
+    up, down, dt = 0.5, 2.0, 0.1
+    assert ramp(0.2, 1.0, up, down, dt) == pytest.approx(0.25)  # speeding up
+    assert ramp(-0.2, -1.0, up, down, dt) == pytest.approx(-0.25)  # speeding up backwards
+    assert ramp(0.8, 0.0, up, down, dt) == pytest.approx(0.6)  # slowing down
+    assert ramp(0.1, -1.0, up, down, dt) == pytest.approx(-0.1)  # reversing through zero
+    assert ramp(0.0, 1.0, up, down, dt) == pytest.approx(0.05)  # from standstill: growth
+    assert ramp(0.3, 0.32, up, down, dt) == 0.32  # within one step: reached exactly
+    assert ramp(0.3, 1.0, up, down, 0.0) == 0.3  # no time, no change
+
+
+@given(finite, finite, st.floats(0.01, 10), st.floats(0.01, 10), st.floats(0, 1))
+def test_ramp_moves_towards_the_target_by_at_most_the_larger_limit(current, target, up, down, dt):
+    nxt = ramp(current, target, up, down, dt)
+    rounding = 1e-12 * (abs(current) + abs(target))  # current + (target - current) may round
+    assert min(current, target) - rounding <= nxt <= max(current, target) + rounding
+    assert abs(nxt - current) <= max(up, down) * dt * (1 + 1e-12) + 1e-9
 
 
 def test_the_observation_spec_carries_the_robot_constants():
     assert (SPEC_V1.v_min, SPEC_V1.v_max) == (spec.V_MIN, spec.V_MAX)
     assert (SPEC_V1.w_min, SPEC_V1.w_max) == (spec.W_MIN, spec.W_MAX)
     assert SPEC_V1.robot_radius == spec.ROBOT_RADIUS
+
+
+def test_simulator_and_safety_supervisor_share_the_robot_limits():
+    sim, safety = SimParams(), SafetyConfig()
+    assert (sim.v_min, sim.v_max, sim.w_max) == (safety.v_min, safety.v_max, safety.w_max)
+    assert -sim.w_max == safety.w_min
+    assert (sim.accel_v, sim.decel_v, sim.accel_w, sim.decel_w) == (
+        safety.v_accel,
+        safety.v_decel,
+        safety.w_accel,
+        safety.w_decel,
+    )
+    assert sim.robot_radius == SPEC_V1.robot_radius
