@@ -43,6 +43,7 @@ from sli.sim.laser import Laser
 from sli.sim.params import SCENARIOS, SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
+from sli.spec import wrap_angle
 
 LASER_MODEL = "UTM-30LX"  # the TurtleBot's laser; the simulator models its 1081 beams
 HISTORY_S = 1.0  # how far back a scan's time may reach (scans are ~25 ms old when sent)
@@ -160,7 +161,7 @@ class DigitalTwin:
             self.kobuki.inputs = replace(self.kobuki.inputs, bumper=bumper)
         if dt <= 0.0:
             return 0.0, 0.0
-        dyaw = _wrap(after[2] - before[2])
+        dyaw = wrap_angle(after[2] - before[2])
         mid = before[2] + 0.5 * dyaw
         ds = (after[0] - before[0]) * math.cos(mid) + (after[1] - before[1]) * math.sin(mid)
         return ds / dt, dyaw / dt
@@ -204,12 +205,8 @@ class DigitalTwin:
         after = history[i]
         f = (t_ns - before.t_ns) / (after.t_ns - before.t_ns)
         pose = before.pose + f * (after.pose - before.pose)
-        pose[2] = before.pose[2] + f * _wrap(after.pose[2] - before.pose[2])
+        pose[2] = before.pose[2] + f * wrap_angle(after.pose[2] - before.pose[2])
         return pose, before.discs
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,6 +30,7 @@ import numpy as np
 from sli.drivers.base import Odometry, Scan
 from sli.drivers.recording import RecordingWriter
 from sli.drivers.recording_format import RecordingError
+from sli.spec import wrap_angle
 
 LASER_SCAN_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/LaserScan")
 CARMEN_FOV = math.pi  # FLASER: n beams over 180°, the first at −90°
@@ -265,5 +266,5 @@ def _odometry(
         dx, dy = x - previous.x, y - previous.y
         heading = previous.yaw
         v = (dx * math.cos(heading) + dy * math.sin(heading)) / dt
-        omega = math.atan2(math.sin(yaw - previous.yaw), math.cos(yaw - previous.yaw)) / dt
-    return Odometry(x, y, math.atan2(math.sin(yaw), math.cos(yaw)), v, omega, stamp_ns)
+        omega = wrap_angle(yaw - previous.yaw) / dt
+    return Odometry(x, y, wrap_angle(yaw), v, omega, stamp_ns)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from sli.runtime.observation import wrap_angle
+from sli.spec import wrap_angle
 
 DEFAULT_MAX_DISTANCE = 20.0  # m
 POSITION_TOLERANCE = 0.2  # m

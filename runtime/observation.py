@@ -19,14 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sli.drivers.base import Odometry, Scan, Tracks
-from sli.spec import INPUT_NAMES, SPEC_V1, ObsSpec
+from sli.spec import INPUT_NAMES, SPEC_V1, ObsSpec, wrap_angle
 
 Pose = tuple[float, float, float]
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [−π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

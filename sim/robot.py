@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from sli.sim.params import SimParams
-from sli.spec import ramp
+from sli.spec import ramp, wrap_angle
 
 
 def clamp_command(params: SimParams, v: float, omega: float) -> tuple[float, float]:
@@ -49,11 +49,5 @@ def integrate(
         out[k] = (x, y, yaw, v, w)
     if steps:
         state[:] = out[-1]
-    if not -math.pi <= state[2] < math.pi:  # wrapping an in-range angle could round it
-        state[2] = wrap_angle(state[2])
+    state[2] = wrap_angle(state[2])
     return out
-
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped to [-π, π)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi

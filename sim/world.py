@@ -28,7 +28,8 @@ from sli.sim.geometry import Obstacles, norm
 from sli.sim.laser import Laser
 from sli.sim.params import SimParams
 from sli.sim.replay import Trajectories
-from sli.sim.robot import clamp_command, integrate, wrap_angle
+from sli.sim.robot import clamp_command, integrate
+from sli.spec import wrap_angle
 
 # Episode outcomes.
 SUCCESS = "success"

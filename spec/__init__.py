@@ -1,11 +1,11 @@
-"""The contract every package shares: observation spec v1, the robot's constants and the
-acceleration-limited step they imply (`ramp`).
+"""The contract every package shares: observation spec v1, the robot's constants, and the two
+motion helpers they imply (`wrap_angle`, `ramp`).
 
 A leaf: it imports nothing but the standard library, so models, export, training, the simulator,
 the drivers and the runtime can all depend on it without depending on each other.
 """
 
-from sli.spec.motion import ramp
+from sli.spec.motion import ramp, wrap_angle
 from sli.spec.observation import INPUT_NAMES, OBS_SPEC_VERSION, OUTPUT_NAMES, SPEC_V1, ObsSpec
 from sli.spec.robot import (
     ROBOT_RADIUS,
@@ -37,4 +37,5 @@ __all__ = [
     "W_MIN",
     "ObsSpec",
     "ramp",
+    "wrap_angle",
 ]

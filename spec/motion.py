@@ -1,7 +1,17 @@
-"""Motion arithmetic that the simulator and the runtime must do alike: one step of an
-acceleration-limited command."""
+"""The two pieces of motion arithmetic that the simulator, the drivers and the runtime must do
+alike: wrapping an angle, and one step of an acceleration-limited command."""
 
 from __future__ import annotations
+
+import math
+
+
+def wrap_angle(angle: float) -> float:
+    """`angle` (rad) wrapped to [−π, π); an angle already inside comes back unchanged (wrapping
+    it would round it: odometry that wraps at every sample would drift by those roundings)."""
+    if -math.pi <= angle < math.pi:
+        return angle
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def ramp(current: float, target: float, up: float, down: float, dt: float) -> float:

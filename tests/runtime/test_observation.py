@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sli.drivers.base import Odometry, Scan, Tracks
-from sli.runtime.observation import Observation, ObservationBuilder, wrap_angle
+from sli.runtime.observation import Observation, ObservationBuilder
 from sli.spec import INPUT_NAMES, SPEC_V1
 
 FREE, OCC, UNK, FOOT = SPEC_V1.free, SPEC_V1.occupied, SPEC_V1.unknown, SPEC_V1.footprint
@@ -221,8 +221,6 @@ def test_goal_behind_with_and_without_yaw():
 def test_goal_yaw_is_wrapped():
     g = build(pose=(0.0, 0.0, -3.0), goal=(0.0, 0.0, 3.0)).goal[0]
     assert g[2] == pytest.approx(6.0 - 2 * math.pi, abs=1e-6)
-    assert wrap_angle(math.pi) == pytest.approx(-math.pi)
-    assert wrap_angle(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
 
 
 def test_no_goal_is_a_zero_goal_vector():

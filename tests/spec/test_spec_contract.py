@@ -1,6 +1,8 @@
-"""The contract package: its motion helper, and that every package takes its numbers from it."""
+"""The contract package: its motion helpers, and that every package takes its numbers from it."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 from hypothesis import given
@@ -9,9 +11,30 @@ from hypothesis import strategies as st
 from sli import spec
 from sli.runtime.safety import SafetyConfig
 from sli.sim.params import SimParams
-from sli.spec import SPEC_V1, ramp
+from sli.spec import SPEC_V1, ramp, wrap_angle
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
+inside = st.floats(-math.pi, math.pi, exclude_max=True)
+
+
+@given(inside)
+def test_an_angle_inside_the_range_comes_back_unchanged(a):
+    assert wrap_angle(a) == a
+
+
+@given(finite)
+def test_wrap_angle_lands_in_range_on_the_same_direction(a):
+    w = wrap_angle(a)
+    assert -math.pi <= w < math.pi
+    assert math.cos(w) == pytest.approx(math.cos(a), abs=1e-9)
+    assert math.sin(w) == pytest.approx(math.sin(a), abs=1e-9)
+
+
+def test_wrap_angle_edges():
+    assert wrap_angle(math.pi) == -math.pi
+    assert wrap_angle(-math.pi) == -math.pi
+    assert wrap_angle(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
+    assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
 
 
 def test_ramp_limits_growth_by_up_and_everything_else_by_down():
