@@ -31,6 +31,7 @@ from sli.drivers.base import DeviceStatus, Odometry, Robot, SafetyInputs, Scan, 
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
+from sli.spec import BEEP_DURATION_S
 
 BATTERY_V = 16.0  # a charged Kobuki battery pack
 
@@ -42,7 +43,7 @@ class SimRobot(Robot):
         seed: int = 0,
         params: SimParams | None = None,
         pedestrians: bool = True,
-        beep_duration: float = 0.5,
+        beep_duration: float = BEEP_DURATION_S,
     ):
         if not beep_duration > 0:
             raise ValueError(f"beep_duration must be > 0, got {beep_duration!r}")

@@ -33,10 +33,10 @@ from sli.drivers.replay_robot import ReplayRobot
 from sli.export.probes import Batch, concat
 from sli.models.atomic import atomic_write
 from sli.runtime.observation import Observation, ObservationBuilder
-from sli.spec import INPUT_NAMES, ObsSpec
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
+from sli.spec import INPUT_NAMES, ObsSpec
 from sli.train.evaluate import run_world
 from sli.train.model_planner import ModelPlanner
 

@@ -20,13 +20,12 @@ import numpy as np
 
 from sli.export.probes import Batch
 from sli.export.verify import make_session, run_session
-from sli.spec import OUTPUT_NAMES
 from sli.sim.metrics import aggregate
 from sli.sim.params import SimParams
+from sli.spec import BEEP_THRESHOLD, OUTPUT_NAMES
 from sli.train.evaluate import evaluate
 from sli.train.model_planner import ModelPlannerFactory
 
-BEEP_THRESHOLD = 0.5
 MIN_AGREEMENT = 0.99
 MAX_ACTION_ERROR = 0.05  # m/s or rad/s: a tenth of the speed range
 GATE_EPISODES = 500  # episodes 0..499 of each scenario, as Table II

@@ -23,19 +23,18 @@ import math
 import numpy as np
 
 from sli.runtime.interaction import Interaction, parse_interaction
+from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 
 SLI = parse_interaction("sli")
-DEFAULT_INTERVAL_S = 0.4
-BEEP_DURATION_S = 0.5  # s that one beep start sounds for on the simulated robot
 MAX_INTERVAL_S = 60.0  # a robot that may beep less than once a minute does not warn anybody
 
 
 class BeepArbiter:
     def __init__(
         self,
-        threshold: float = 0.5,
-        hysteresis: float = 0.1,
-        min_interval_s: float = DEFAULT_INTERVAL_S,
+        threshold: float = BEEP_THRESHOLD,
+        hysteresis: float = BEEP_HYSTERESIS,
+        min_interval_s: float = BEEP_INTERVAL_S,
         interaction: Interaction = SLI,
     ) -> None:
         if not 0.0 <= threshold <= 1.0:  # also refuses nan: a probability never crosses it

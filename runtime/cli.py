@@ -27,7 +27,7 @@ from sli.drivers.recording_format import RecordingError
 from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
 from sli.options.parser import OneLineParser
 from sli.options.paths import writable_file
-from sli.runtime.arbiter import DEFAULT_INTERVAL_S, MAX_INTERVAL_S, BeepArbiter
+from sli.runtime.arbiter import MAX_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
@@ -45,6 +45,7 @@ from sli.runtime.zenoh_session import (
     open_session,
     options_from_args,
 )
+from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 
 ROBOTS = ("sim", "kobuki", "replay")
 SHUTDOWN_LINGER_S = 0.2
@@ -140,12 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="when to beep: sli (the model), sli:D (the model, while somebody is within D m), "
         "fd:D, fdv:D,V or none (default: sli)",
     )
-    nav.add_argument("--beep-threshold", type=real(0, 1), default=0.5)
-    nav.add_argument("--beep-hysteresis", type=real(0, 1), default=0.1)
+    nav.add_argument("--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD)
+    nav.add_argument("--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS)
     nav.add_argument(
         "--beep-interval",
         type=real(0, MAX_INTERVAL_S, unit="s"),
-        default=DEFAULT_INTERVAL_S,
+        default=BEEP_INTERVAL_S,
         metavar="S",
     )
     nav.add_argument(

@@ -30,12 +30,13 @@ from pathlib import Path
 from sli.options.numbers import SEED_MAX, integer, real
 from sli.options.parser import OneLineParser
 from sli.options.paths import writable_file
-from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S, MAX_INTERVAL_S
+from sli.runtime.arbiter import MAX_INTERVAL_S
 from sli.runtime.interaction import parse_interaction
 from sli.sim.metrics import aggregate, format_table
 from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
+from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 from sli.train.evaluate import (
     MAX_BEEP_DURATION_S,
     BeepSettings,
@@ -77,12 +78,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed", type=integer(0, SEED_MAX), default=0, help="episode i uses seed SEED + i"
     )
     p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=1, help="worker processes")
-    p.add_argument("--beep-threshold", type=real(0, 1), default=0.5, help="default 0.5")
-    p.add_argument("--beep-hysteresis", type=real(0, 1), default=0.1, help="default 0.1")
+    p.add_argument(
+        "--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD, help="default %(default)s"
+    )
+    p.add_argument(
+        "--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS, help="default %(default)s"
+    )
     p.add_argument(
         "--beep-interval",
         type=real(0, MAX_INTERVAL_S, unit="s"),
-        default=DEFAULT_INTERVAL_S,
+        default=BEEP_INTERVAL_S,
         metavar="S",
         help="default %(default)s s",
     )

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from sli.runtime.arbiter import BEEP_DURATION_S, DEFAULT_INTERVAL_S, BeepArbiter
+from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.interaction import Interaction, parse_interaction
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.metrics import EpisodeMeter, EpisodeRecord, aggregate
@@ -31,10 +31,10 @@ from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.trace import EpisodeTrace
 from sli.sim.world import World
+from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 from sli.train.processes import worker_context
 
 Planner = Callable[[World], tuple[float, float, float | None]]
-BEEP_THRESHOLD = 0.5  # the collection's sli rule beeps when the model's probability reaches this
 MAX_BEEP_DURATION_S = 10.0  # a longer sound is a siren, not a beep
 
 
@@ -54,9 +54,9 @@ class BeepSettings:
     """The robot's beep path: `sli-runtime`'s --beep-threshold, --beep-hysteresis and
     --beep-interval, and how long one beep sounds."""
 
-    threshold: float = 0.5
-    hysteresis: float = 0.1
-    interval_s: float = DEFAULT_INTERVAL_S
+    threshold: float = BEEP_THRESHOLD
+    hysteresis: float = BEEP_HYSTERESIS
+    interval_s: float = BEEP_INTERVAL_S
     duration_s: float = BEEP_DURATION_S
 
     def __post_init__(self) -> None:

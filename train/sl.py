@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from sli.models import BEEP_CLASS, InteractionNet
+from sli.spec import BEEP_THRESHOLD
 from sli.train.arrays import Columns, take
 from sli.train.batches import minibatches, mirror_action, mirror_half, mirror_maps, to_tensors
 
@@ -42,7 +43,7 @@ class SLConfig:
     lr: float = 1e-3  # ... so Adam runs at 10x the paper's 1e-4 to converge in them
     held_out: float = 0.1  # fraction of episodes kept for the test set
     validation: float = 0.1  # fraction of the training episodes that calibrate the threshold
-    threshold: float = 0.5  # P(beep) at which the module beeps (as sli-eval)
+    threshold: float = BEEP_THRESHOLD  # P(beep) at which the module beeps (as sli-eval)
     recall_target: float = 0.85  # fraction of validation beeps the calibrated threshold catches
 
 
@@ -138,14 +139,20 @@ def train_sli(
 
 def calibrate(net: InteractionNet, validation: Columns, recall_target: float) -> float:
     """Fold the highest threshold whose recall on `validation` reaches `recall_target` into the
-    beep bias; returns that threshold (0.5, nothing folded, when `validation` holds no beep)."""
+    beep bias, so that P(beep) >= BEEP_THRESHOLD of the result means P(beep) >= that threshold of
+    `net` as it was; returns that threshold (BEEP_THRESHOLD, nothing folded, when `validation`
+    holds no beep)."""
     p = beep_probabilities(net, validation)
     beeps = validation["label"] == BEEP_CLASS
     if not beeps.any():
-        return 0.5
+        return BEEP_THRESHOLD
     grid = np.round(np.arange(0.05, 0.96, 0.05), 2)
     recall = np.array([(p[beeps] >= t).mean() for t in grid])
     best = float(grid[recall >= recall_target].max(initial=grid[0]))
     with torch.no_grad():
-        net.out.bias[BEEP_CLASS] -= math.log(best / (1.0 - best))
+        net.out.bias[BEEP_CLASS] -= _logit(best) - _logit(BEEP_THRESHOLD)
     return best
+
+
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))

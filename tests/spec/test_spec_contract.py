@@ -9,9 +9,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from sli import spec
+from sli.runtime.arbiter import BeepArbiter
+from sli.runtime.cli import build_parser
 from sli.runtime.safety import SafetyConfig
 from sli.sim.params import SimParams
 from sli.spec import SPEC_V1, ramp, wrap_angle
+from sli.train.sl import SLConfig
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 inside = st.floats(-math.pi, math.pi, exclude_max=True)
@@ -73,3 +76,14 @@ def test_simulator_and_safety_supervisor_share_the_robot_limits():
         safety.w_decel,
     )
     assert sim.robot_radius == SPEC_V1.robot_radius
+
+
+def test_training_evaluation_and_robot_beep_at_one_threshold():
+    args = build_parser().parse_args([])
+    arbiter = BeepArbiter()
+    assert args.beep_threshold == arbiter.threshold == SLConfig().threshold == spec.BEEP_THRESHOLD
+    assert args.beep_hysteresis == arbiter.hysteresis == spec.BEEP_HYSTERESIS
+    assert args.beep_interval == spec.BEEP_INTERVAL_S
+    assert arbiter.min_interval_ns == round(spec.BEEP_INTERVAL_S * 1e9)
+    # The interval is shorter than a beep: a sustained request beeps without gaps.
+    assert spec.BEEP_INTERVAL_S < spec.BEEP_DURATION_S
