@@ -9,10 +9,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from sli.spec import wrap_angle
+from sli.spec import GOAL_TOLERANCE, wrap_angle
 
 DEFAULT_MAX_DISTANCE = 20.0  # m
-POSITION_TOLERANCE = 0.2  # m
 YAW_TOLERANCE = 0.3  # rad, only for goals with a yaw
 
 
@@ -74,7 +73,7 @@ def check_goal(
 def goal_reached(
     goal: Goal,
     pose: tuple[float, float, float],
-    position_tolerance: float = POSITION_TOLERANCE,
+    position_tolerance: float = GOAL_TOLERANCE,
     yaw_tolerance: float = YAW_TOLERANCE,
 ) -> bool:
     """Within `position_tolerance` of the goal, and within `yaw_tolerance` of its yaw when it

@@ -37,7 +37,7 @@ class SimParams:
     decel_v: float = spec.V_DECEL  # m/s², slowing down
     accel_w: float = spec.W_ACCEL  # rad/s², yaw rate growing in magnitude
     decel_w: float = spec.W_DECEL  # rad/s², yaw rate shrinking in magnitude
-    goal_tolerance: float = 0.3  # m, success when the robot centre is this close to the goal
+    goal_tolerance: float = spec.GOAL_TOLERANCE  # m, success when the robot centre is this close
     odom_noise_v: float = 0.0  # relative std of each travelled distance increment
     odom_noise_w: float = 0.0  # relative std of each heading increment
 

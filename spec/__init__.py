@@ -9,6 +9,7 @@ from sli.spec.beep import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEE
 from sli.spec.motion import ramp, wrap_angle
 from sli.spec.observation import INPUT_NAMES, OBS_SPEC_VERSION, OUTPUT_NAMES, SPEC_V1, ObsSpec
 from sli.spec.robot import (
+    GOAL_TOLERANCE,
     ROBOT_RADIUS,
     V_ACCEL,
     V_DECEL,
@@ -26,6 +27,7 @@ __all__ = [
     "BEEP_HYSTERESIS",
     "BEEP_INTERVAL_S",
     "BEEP_THRESHOLD",
+    "GOAL_TOLERANCE",
     "INPUT_NAMES",
     "OBS_SPEC_VERSION",
     "OUTPUT_NAMES",

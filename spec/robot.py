@@ -20,3 +20,8 @@ V_ACCEL = 0.5  # m/s², while |v| grows
 V_DECEL = 0.6  # m/s², while |v| shrinks
 W_ACCEL = 3.5  # rad/s², while |ω| grows
 W_DECEL = 4.2  # rad/s², while |ω| shrinks
+
+# The goal is reached when the robot's centre is this close to it: the simulator's success, the
+# training's end of an episode, and where the runtime stops the robot. One number, so that the
+# robot never drives on to a distance the policy was never trained at.
+GOAL_TOLERANCE = 0.3  # m

@@ -70,8 +70,9 @@ def test_check_goal_rejects_non_finite_goals_built_directly():
 def test_goal_reached_by_position():
     goal = Goal(1.0, 1.0)
     assert goal_reached(goal, (1.1, 1.1, 2.0))  # 0.14 m away; any yaw
-    assert not goal_reached(goal, (1.2, 1.2, 0.0))  # 0.28 m
-    assert goal_reached(goal, (1.2, 1.2, 0.0), position_tolerance=0.3)
+    assert goal_reached(goal, (1.2, 1.2, 0.0))  # 0.28 m: inside the simulator's success radius
+    assert not goal_reached(goal, (1.25, 1.25, 0.0))  # 0.35 m
+    assert not goal_reached(goal, (1.2, 1.2, 0.0), position_tolerance=0.2)
 
 
 def test_goal_reached_with_yaw():

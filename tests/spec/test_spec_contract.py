@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from sli import spec
 from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.cli import build_parser
+from sli.runtime.goal import Goal, goal_reached
 from sli.runtime.safety import SafetyConfig
 from sli.sim.params import SimParams
 from sli.spec import SPEC_V1, ramp, wrap_angle
@@ -76,6 +77,12 @@ def test_simulator_and_safety_supervisor_share_the_robot_limits():
         safety.w_decel,
     )
     assert sim.robot_radius == SPEC_V1.robot_radius
+
+
+def test_the_robot_stops_where_the_simulator_scores_a_success():
+    tolerance = SimParams().goal_tolerance
+    assert goal_reached(Goal(0.0, 0.0), (tolerance - 1e-9, 0.0, 0.0))
+    assert not goal_reached(Goal(0.0, 0.0), (tolerance + 1e-9, 0.0, 0.0))
 
 
 def test_training_evaluation_and_robot_beep_at_one_threshold():
