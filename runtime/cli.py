@@ -17,7 +17,6 @@ import sys
 import time
 from contextlib import ExitStack
 from dataclasses import asdict
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,7 @@ from sli.runtime.arbiter import MAX_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
-from sli.runtime.policy import Policy, PolicyError
+from sli.runtime.policy import DEFAULT_MODEL, Policy, PolicyError
 from sli.runtime.realtime import make_realtime
 from sli.runtime.recording import RunRecorder
 from sli.runtime.safety import MAX_STALE_S, SafetyConfig, SafetySupervisor
@@ -57,10 +56,6 @@ MAX_CPU = 4095  # CPU numbers of the largest machines; beyond it a number is a t
 
 class UsageError(Exception):
     """Bad input that ends the program with one line and exit code 2."""
-
-
-def bundled_model() -> Path:
-    return Path(str(resources.files("sli.runtime") / "models" / "default.onnx"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -235,7 +230,7 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    policy = Policy.load(args.model or bundled_model())
+    policy = Policy.load(args.model or DEFAULT_MODEL)
     config = LoopConfig(
         rate_hz=args.rate,
         duration_s=args.duration,

@@ -22,6 +22,7 @@ import onnxruntime as ort
 from sli.runtime.observation import Observation
 from sli.spec import INPUT_NAMES, OUTPUT_NAMES, SPEC_V1, ObsSpec
 
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "default.onnx"  # see MODEL_CARD.md
 SPEC_KEY = "sli.obs_spec"
 ACTION_SHAPE = (1, 2)
 BEEP_SHAPE = (1, 1)

@@ -9,12 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import sli.runtime
-from sli.runtime.policy import Policy
+from sli.runtime.policy import DEFAULT_MODEL, Policy
 from sli.sim.world import World
 from sli.train.simobs import SimObserver
-
-DEFAULT_MODEL = Path(sli.runtime.__file__).resolve().parent / "models" / "default.onnx"
 
 
 class ModelPlanner:

@@ -256,10 +256,9 @@ def test_bad_and_empty_recordings_are_refused(tmp_path: Path) -> None:
 def test_the_runtime_loop_drives_on_a_replay() -> None:
     """The real loop (bundled ONNX policy, supervisor, arbiter) on the replay, virtual time."""
     from sli.runtime.arbiter import BeepArbiter
-    from sli.runtime.cli import bundled_model
     from sli.runtime.interaction import parse_interaction
     from sli.runtime.loop import Loop, LoopConfig
-    from sli.runtime.policy import Policy
+    from sli.runtime.policy import DEFAULT_MODEL, Policy
     from sli.runtime.safety import SafetyConfig, SafetySupervisor
     from sli.runtime.timing import VirtualClock
 
@@ -267,7 +266,7 @@ def test_the_runtime_loop_drives_on_a_replay() -> None:
     robot.start()
     loop = Loop(
         robot,
-        Policy.load(bundled_model()),
+        Policy.load(DEFAULT_MODEL),
         SafetySupervisor(SafetyConfig(tracks_required=False)),
         BeepArbiter(0.5, 0.1, 1.0, parse_interaction("none")),
         VirtualClock(),
