@@ -9,11 +9,9 @@ Rules: the state is the rule's decision. In either mode a beep starts when the s
 the previous beep started at least `min_interval_s` ago: a sustained "beep" request repeats at
 that interval, and no two beeps are ever closer.
 
-The default interval is shorter than one beep on the simulated robot (0.5 s), so a sustained
-request beeps without gaps at any loop rate, as the policy was trained (it decides every control
-step whether the robot beeps during that step). With 1 s, half of every second was silent, a
-pedestrian who does not see the robot walked on meanwhile, and the bundled model was walked
-into in 8 of 40 simulated episodes.
+The defaults are the contract's (`sli.spec.beep`): the interval is shorter than one beep, so a
+sustained request beeps without gaps at any loop rate, as the policy was trained (it decides
+every control step whether the robot beeps during that step; docs/experiments.md).
 """
 
 from __future__ import annotations

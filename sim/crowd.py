@@ -3,8 +3,8 @@
 `OrcaSolver` wraps one RVO2 simulator (the `pyrvo` binding) as a stateless velocity solver: every
 call writes all positions, velocities and preferred velocities in, takes one step and reads the
 new velocities out, so the world's numpy arrays stay the only state (snapshots need nothing from
-RVO2). Measured: about 45 µs per call for 9 agents and 4 obstacles, well under a numpy ORCA
-(its incremental linear program is sequential per agent).
+RVO2). A compiled solver rather than numpy, because ORCA's incremental linear program is
+sequential per agent (docs/simulator.md has its cost per call).
 """
 
 from __future__ import annotations

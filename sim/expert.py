@@ -39,7 +39,7 @@ class ExpertConfig:
     w_samples: int = 13  # yaw rates from -w_max to w_max
     ped_margin: float = 0.05  # m, predicted clearance below this counts as a collision
     # The planner sees obstacles on a 0.125 m grid: an expert that shaves them closer than a
-    # cell teaches a margin that its clone cannot see (p10 of the closest pass was 0.03 m).
+    # cell teaches a margin that its clone cannot see (docs/experiments.md).
     obs_margin: float = 0.15  # m
     ped_comfort: float = 0.5  # m, clearance below this costs
     obs_comfort: float = 0.6  # m

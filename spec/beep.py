@@ -1,5 +1,5 @@
 """How a beep probability becomes beeps: the parameters shared by training, evaluation, export
-checks and the robot's beep arbiter."""
+checks and the robot's beep arbiter (docs/experiments.md has the measurements behind them)."""
 
 from __future__ import annotations
 

@@ -9,11 +9,9 @@ simulator instead. From one world state and the planner's next command (v, ω):
   beep is the only difference between them.
 
 A keeps beeping because a pedestrian who does not see the robot resumes their course the moment
-the beep stops: a shorter beep (1 s, an earlier version) only postponed the collision within
-the horizon, and the state was labelled "no beep" because both rollouts collided. Driving with
-those labels in the loop (the oracle deciding every step of episodes driven by the learned
-planner) let pedestrians walk into the robot in 15 % of random episodes; with the beep lasting
-the horizon, in none of 40, at a beep rate of 0.066.
+the beep stops: a shorter beep only postpones the collision within the horizon, both rollouts
+collide, and a state where beeping is what saves the robot is labelled "no beep"
+(docs/experiments.md has what each choice gave in the loop).
 
 Label "beep" when the beep prevents a collision or a freeze:
 

@@ -6,16 +6,15 @@ would trade too much precision for recall), mirror augmentation, Adam. The held-
 episode (every situation of an episode is on one side), so neighbouring steps of one episode
 cannot leak into the test set.
 
-The robot beeps when P(beep) >= 0.5. After training, a decision threshold is chosen on a
-validation split (episodes taken from the training side, never the test set) and folded into
-the beep logit's bias, so that 0.5 in the exported model means that threshold. The threshold is
-the highest that still catches `recall_target` of the validation beeps: a missed beep can be a
-collision, a spurious one is only noise, so the operating point is set by the misses it allows
-(F1 weighs both alike and, measured in closed loop, let pedestrians walk into the robot).
-The oracle's beep labels come in runs over consecutive steps (a beep helps from the step it
-would first help until the danger has passed), and the module decides again every step, so
-one missed step is rarely a collision: catching 85 % of them kept collisions rare in closed
-loop (MODEL_CARD.md), at a third fewer beeps than catching 95 %.
+The robot beeps when P(beep) >= `sli.spec.BEEP_THRESHOLD`. After training, a decision threshold
+is chosen on a validation split (episodes taken from the training side, never the test set) and
+folded into the beep logit's bias, so that BEEP_THRESHOLD in the exported model means that
+threshold. It is the highest that still catches `recall_target` of the validation beeps: a missed
+beep can be a collision, a spurious one is only noise, so the operating point is set by the
+misses it allows, not by F1, which weighs both alike. The oracle's labels come in runs over
+consecutive steps (a beep helps from the step it would first help until the danger has passed)
+and the module decides again every step, so one missed step is rarely a collision
+(docs/experiments.md has the figures behind `recall_target`).
 """
 
 from __future__ import annotations
