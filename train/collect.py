@@ -16,7 +16,7 @@ Episodes run in worker processes; each episode depends on its seed only.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +30,7 @@ from sli.train.arrays import Columns, concat
 from sli.train.evaluate import decide_beep
 from sli.train.labels import SCENARIO_CODES, SOURCES
 from sli.train.oracle import BEEP, OracleConfig, OracleLabeller
-from sli.train.processes import worker_context
+from sli.train.processes import Workers, map_ordered
 from sli.train.simobs import SimObserver, encode_sensor_map
 
 TRAIN_SEED_BASE = 1_000_000
@@ -126,31 +126,29 @@ def _stack(lists: dict[str, list]) -> Columns:
     return {k: np.stack(v) for k, v in lists.items()}
 
 
-# ----- many episodes over worker processes -----
-
-_worker: dict = {}
+# ----- many episodes over worker processes or a Ray cluster -----
 
 
-def _init(config: CollectConfig, make_driver) -> None:
-    _worker["config"] = config
-    _worker["driver"] = make_driver() if make_driver is not None else None
+def _setup(config: CollectConfig, make_driver) -> tuple[CollectConfig, Driver | None]:
+    return config, make_driver() if make_driver is not None else None
 
 
-def _episode(job: tuple[str, int]) -> tuple[Columns, Columns, str]:
-    return run_collect_episode(job[0], job[1], _worker["config"], _worker["driver"])
+def _episode(state: tuple[CollectConfig, Driver | None], job: tuple[str, int]):
+    return run_collect_episode(job[0], job[1], *state)
 
 
 def collect(
     jobs: list[tuple[str, int]],
     config: CollectConfig,
     make_driver: Callable[[], Driver] | None = None,
-    workers: int = 2,
+    workers: int | Workers = 2,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[Columns, Columns, list[str]]:
     """Run every (scenario, seed) job; returns the concatenated planner samples, SLI rows and
     the outcomes, in job order."""
     results = []
-    for k, r in enumerate(_map(jobs, config, make_driver, workers), start=1):
+    episodes = map_ordered(workers, _setup, (config, make_driver), _episode, jobs, chunk=1)
+    for k, r in enumerate(episodes, start=1):
         results.append(r)
         if progress is not None:
             progress(k, len(jobs))
@@ -159,15 +157,6 @@ def collect(
         concat([r[1] for r in results]),
         [r[2] for r in results],
     )
-
-
-def _map(jobs, config, make_driver, workers) -> Iterator:
-    if workers <= 1:
-        _init(config, make_driver)
-        yield from map(_episode, jobs)
-        return
-    with worker_context().Pool(workers, initializer=_init, initargs=(config, make_driver)) as pool:
-        yield from pool.imap(_episode, jobs, chunksize=1)
 
 
 def episode_jobs(scenarios: tuple[str, ...], episodes: int, base: int) -> list[tuple[str, int]]:

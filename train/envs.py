@@ -1,4 +1,4 @@
-"""Vectorised simulator environments for PPO, stepped in worker processes.
+"""Vectorised simulator environments for PPO, stepped in worker processes or Ray actors.
 
 Each environment is a scenario world rendered through `SimObserver`; each step takes one
 (v, ω, beep probability) and returns the reward and, when the episode ended, its summary.
@@ -6,7 +6,8 @@ Whether the robot beeps is decided as on the robot (`SimBeeper`: the runtime's b
 each beep sounding for its duration). Finished episodes restart at once with the environment's
 next seed, so every step leaves an observation to act on.
 
-Environments are split into consecutive groups over `workers` processes (one per core). A
+Environments are split into consecutive groups over `workers` workers (one per core),
+placed by `sli.train.processes`: local processes or Ray actors. A
 rollout runs where its group lives, the policy and the SLI module in the loop there
 (`sli.train.rollout`): the learner sends the networks and the action noise once and gets the
 whole rollout back, so no observation crosses a process boundary per step.
@@ -30,7 +31,7 @@ from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
 from sli.train.evaluate import BeepSettings, SimBeeper
-from sli.train.processes import worker_context
+from sli.train.processes import Workers, start_group
 from sli.train.simobs import SimObserver
 
 
@@ -190,61 +191,33 @@ class EnvGroup:
         return collect(self, planner, interaction, noise)
 
 
-def _worker(conn, config: EnvConfig, indices: list[int], stride: int, starts: list[int]) -> None:
-    group = EnvGroup(config, indices, stride, starts)
-    while True:
-        message = conn.recv()
-        if message[0] == "close":
-            conn.close()
-            return
-        _, planner, interaction, noise = message
-        conn.send(group.rollout(planner, interaction, noise))
-
-
 class VecEnv:
-    """`n` environments over `workers` spawned processes (workers=0: in this process)."""
+    """`n` environments over `workers` worker processes or Ray actors (0: in this process)."""
 
     def __init__(
-        self, config: EnvConfig, n: int, workers: int = 2, starts: list[int] | None = None
+        self, config: EnvConfig, n: int, workers: int | Workers = 2, starts: list[int] | None = None
     ):
         self.n = n
         self.starts = list(starts or [0] * n)
         self.episodes = list(self.starts)
-        blocks = np.array_split(np.arange(n), max(workers, 1))
+        count = max(Workers.of(workers).count, 1)
+        blocks = np.array_split(np.arange(n), count)
         self.groups = [[int(i) for i in b] for b in blocks if len(b)]
-        self._local: EnvGroup | None = None
-        self._conns, self._procs = [], []
-        if workers == 0:
-            self._local = EnvGroup(config, list(range(n)), n, self.starts)
-            return
-        context = worker_context()
-        for group in self.groups:
-            parent, child = context.Pipe()
-            args = (child, config, group, n, [self.starts[i] for i in group])
-            proc = context.Process(target=_worker, args=args, daemon=True)
-            proc.start()
-            self._conns.append(parent)
-            self._procs.append(proc)
+        args = [(config, g, n, [self.starts[i] for i in g]) for g in self.groups]
+        self._workers = start_group(workers, EnvGroup, args)
 
     def rollout(self, planner: Any, interaction: Any, noise: Any) -> Rollout:
         """`len(noise)` steps of every environment with the planner sampling its actions from
         `noise` [T, n, 2] (standard normal) and `interaction` deciding the beeps."""
-        if self._local is not None:
-            rollout = self._local.rollout(planner, interaction, noise)
-        else:
-            for c, g in zip(self._conns, self.groups, strict=True):
-                c.send(("rollout", planner, interaction, noise[:, g[0] : g[-1] + 1]))
-            rollout = Rollout.join([c.recv() for c in self._conns])
+        calls = [(planner, interaction, noise[:, g[0] : g[-1] + 1]) for g in self.groups]
+        rollout = Rollout.join(self._workers.call("rollout", calls))
         self.episodes = list(rollout.episodes)
         return rollout
 
     @property
     def worker_pids(self) -> list[int]:
-        return [p.pid for p in self._procs]
+        """The local worker processes (none in this process or on Ray)."""
+        return self._workers.pids
 
     def close(self) -> None:
-        for c in self._conns:
-            c.send(("close",))
-        for p in self._procs:
-            p.join(timeout=5)
-        self._conns, self._procs = [], []
+        self._workers.close()

@@ -32,7 +32,7 @@ from sli.sim.scenarios import make_world
 from sli.sim.trace import EpisodeTrace
 from sli.sim.world import World
 from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
-from sli.train.processes import worker_context
+from sli.train.processes import Workers, map_ordered
 
 Planner = Callable[[World], tuple[float, float, float | None]]
 MAX_BEEP_DURATION_S = 10.0  # a longer sound is a siren, not a beep
@@ -153,19 +153,16 @@ def trace_episode(
     return run_world(world, planner, interaction, trace, beep), trace
 
 
-# ----- many episodes, optionally in worker processes -----
-
-_worker: dict = {}
+# ----- many episodes, optionally in worker processes or on a Ray cluster -----
 
 
-def _init_worker(scenario: str, params: SimParams, make_planner, interaction, beep) -> None:
-    _worker.update(
+def _setup(scenario: str, params: SimParams, make_planner, interaction, beep) -> dict:
+    return dict(
         scenario=scenario, params=params, planner=make_planner(), inter=interaction, beep=beep
     )
 
 
-def _run_seed(seed: int) -> EpisodeRecord:
-    w = _worker
+def _run_seed(w: dict, seed: int) -> EpisodeRecord:
     return run_episode(w["scenario"], seed, w["params"], w["planner"], w["inter"], w["beep"])
 
 
@@ -176,22 +173,16 @@ def evaluate(
     params: SimParams,
     make_planner: Callable[[], Planner],
     interaction: Interaction | str,
-    workers: int = 1,
+    workers: int | Workers = 1,
     beep: BeepSettings | None = None,
 ) -> Iterator[EpisodeRecord]:
     """Records of episodes `base_seed + i`, i < `episodes`, in order. `make_planner` builds one
-    planner per process (it must be picklable for `workers` > 1)."""
+    planner per worker (it must be picklable for more than one worker)."""
     if isinstance(interaction, str):
         interaction = parse_interaction(interaction)
     seeds = range(base_seed, base_seed + episodes)
     init = (scenario_name, params, make_planner, interaction, beep or BeepSettings())
-    if workers <= 1:
-        _init_worker(*init)
-        yield from map(_run_seed, seeds)
-        return
-    chunk = max(1, min(16, episodes // (4 * workers)))
-    with worker_context().Pool(workers, initializer=_init_worker, initargs=init) as pool:
-        yield from pool.imap(_run_seed, seeds, chunksize=chunk)
+    yield from map_ordered(workers, _setup, init, _run_seed, seeds)
 
 
 def results_json(records: list[EpisodeRecord], config: dict) -> dict:

@@ -30,6 +30,7 @@ from torch.distributions import Normal
 from sli.models import load_checkpoint, make_provenance, save_checkpoint
 from sli.train.curves import write_curves
 from sli.train.envs import EnvConfig, VecEnv
+from sli.train.processes import Workers
 from sli.train.progress import log
 
 CSV_FIELDS = (
@@ -81,7 +82,12 @@ def _state_bytes(obj) -> bytes:
 
 
 def train_ppo(
-    init_checkpoint: Path, out: Path, config: PPOConfig, seed: int, workers: int, command: str
+    init_checkpoint: Path,
+    out: Path,
+    config: PPOConfig,
+    seed: int,
+    workers: int | Workers,
+    command: str,
 ) -> dict:
     """Fine-tune; writes out/ckpt/ppo.pt, out/ppo_log.csv, out/curves.png. Returns figures."""
     ckpt = load_checkpoint(init_checkpoint)
