@@ -16,11 +16,9 @@ from pathlib import Path
 from sli.models import ARCHS, build_networks, make_provenance, save_checkpoint
 from sli.options.numbers import SEED_MAX, integer
 from sli.options.parser import OneLineParser
-from sli.train.commands import add_commands
-
-
-class UsageError(Exception):
-    """Bad input from the user: one line on stderr, exit code 2."""
+from sli.train.cluster import ClusterUnavailable, exit_now
+from sli.train.commands import UsageError, add_commands
+from sli.train.processes import WorkerLost
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,6 +71,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"sli-train: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
         return 2
+    except ClusterUnavailable as e:
+        print(f"sli-train: error: {e}", file=sys.stderr)
+        if e.stuck:
+            exit_now(2)
+        return 2
+    except WorkerLost as e:
+        print(f"sli-train: error: {e}; rerun with the same --out to resume", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,6 +1,7 @@
 """The training subcommands of `sli-train` (registered by `sli.train.cli.build_parser`):
 
 sli-train all --out DIR [--smoke] [--arch compact] [--seed 0] [--workers 2]
+              [--ray HOST:PORT|auto|local]
 sli-train label stats LABELS.npz
 sli-train label render LABELS.npz --out DIR [--count N] [--only beep|no_beep] [--start K]
 sli-train label apply LABELS.npz DECISIONS.csv [-o OUT.npz]
@@ -29,9 +30,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_label(sub)
 
 
-def _usage(message: str) -> Exception:
-    from sli.train.cli import UsageError
+class UsageError(Exception):
+    """Bad input from the user: one line on stderr, exit code 2. Defined here, not in the
+    `sli.train.cli` that catches it, so that `python -m sli.train.cli` catches the same class."""
 
+
+def _usage(message: str) -> UsageError:
     return UsageError(message)
 
 
@@ -51,7 +55,16 @@ def _add_all(sub) -> None:
     p.add_argument("--arch", choices=sorted(ARCHS), default="compact")
     p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
     p.add_argument(
-        "--workers", type=integer(1, MAX_WORKERS), default=2, help="simulation worker processes"
+        "--workers",
+        type=integer(1, MAX_WORKERS),
+        help="simulation worker processes (default 2), or with --ray workers on the cluster "
+        "(default: its CPUs)",
+    )
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        help="run data collection and PPO's environments on Ray: HOST:PORT of a head, auto, "
+        "or local (needs the cluster extra)",
     )
     p.add_argument(
         "--ppo-iterations",
@@ -68,13 +81,26 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
 
     if args.out.exists() and not args.out.is_dir():
         raise _usage(f"{args.out}: not a directory")
+    workers = _workers(args.workers, args.ray)
     config = PipelineConfig.smoke() if args.smoke else PipelineConfig()
-    config = dataclasses.replace(config, arch=args.arch, seed=args.seed, workers=args.workers)
+    config = dataclasses.replace(
+        config, arch=args.arch, seed=args.seed, workers=workers, ray=args.ray
+    )
     if args.ppo_iterations is not None:
         ppo = dataclasses.replace(config.ppo, iterations=args.ppo_iterations)
         config = dataclasses.replace(config, ppo=ppo)
     summary = run_pipeline(args.out, config, command)
     print(json.dumps({k: summary.get(k) for k in ("stages",)}, indent=1))
+
+
+def _workers(count: int | None, ray: str | None) -> int:
+    """The number of simulation workers; with --ray the cluster is joined now, so that an
+    unreachable one stops the run before its first stage."""
+    if ray is None:
+        return count or 2
+    from sli.train.cluster import connect
+
+    return count or max(connect(ray, count), 1)
 
 
 # ----- label -----

@@ -5,6 +5,7 @@
     sli-eval [--model M.onnx] --interaction sli ...   (default model: the bundled one)
     sli-eval --planner expert --interaction fd:1.0 ...   (the privileged expert drives)
     sli-eval [--model M.onnx] --table --episodes 500 --seed 0 --workers 2 [--plot frontier.png]
+    sli-eval --ray HOST:PORT|auto|local [--workers N] ...   (episodes as Ray tasks)
 
 The planner is the learned model (through the runtime's observation builder and onnxruntime
 policy) for every interaction unless --planner expert is given. Beeps are decided as on the
@@ -14,8 +15,10 @@ robot: the runtime's beep arbiter (--beep-threshold, --beep-hysteresis, --beep-i
 Prints a Table II style table naming the planner; `--json` writes {"aggregate": ...,
 "episodes": [...], "config": ...}. `--table` evaluates Base, FD(d) for d = 0.5 .. 1.0,
 FDV(1.0, v) for v = 0.3, 0.5, 0.7, SLI and the expert (Base) on both scenarios, and draws
-success against beep rate (`--plot`, default frontier.png). Bad arguments, parameters or
-trajectory files: one line on stderr and exit status 2.
+success against beep rate (`--plot`, default frontier.png). With `--ray` the episodes run on
+a Ray cluster (docs/cluster.md) and give the same records as the local worker processes. Bad
+arguments, parameters, trajectory files or an unreachable cluster: one line on stderr and exit
+status 2; a worker lost for good: one line and exit status 1.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
 from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
+from sli.train.cluster import ClusterUnavailable, connect, exit_now
 from sli.train.evaluate import (
     MAX_BEEP_DURATION_S,
     BeepSettings,
@@ -48,7 +52,7 @@ from sli.train.evaluate import (
 )
 from sli.train.frontier import write_frontier
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
-from sli.train.processes import MAX_WORKERS
+from sli.train.processes import MAX_WORKERS, WorkerLost, Workers
 from sli.train.progress import Progress, log
 
 PLANNERS = ("expert", "model")
@@ -77,7 +81,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--seed", type=integer(0, SEED_MAX), default=0, help="episode i uses seed SEED + i"
     )
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=1, help="worker processes")
+    p.add_argument(
+        "--workers",
+        type=integer(1, MAX_WORKERS),
+        help="worker processes (default 1), or with --ray tasks at a time (default: the "
+        "cluster's CPUs)",
+    )
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        help="run the episodes on Ray: HOST:PORT of a head, auto, or local (needs the cluster "
+        "extra)",
+    )
     p.add_argument(
         "--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD, help="default %(default)s"
     )
@@ -171,7 +186,23 @@ def _prepare(args: argparse.Namespace):
     _check_output(args.animate, ANIMATION_SUFFIXES, "--animate")
     _check_output(args.plot, (".png",), "--plot")
     make_world(args.scenario, args.seed, params)  # a layout or file problem shows up here
+    args.pool = _workers(args.workers, args.ray)
+    args.workers = args.pool.count
     return interaction, params, beep
+
+
+def _workers(count: int | None, ray: str | None) -> Workers:
+    """Local processes, or Ray tasks: joined now, so an unreachable cluster stops the run
+    before its first episode."""
+    if ray is None:
+        return Workers(count or 1)
+    cpus = connect(ray, count)
+    return Workers(count or max(cpus, 1), ray)
+
+
+def _where(args: argparse.Namespace) -> str:
+    where = f"{args.workers} worker(s)"
+    return f"{where} on Ray ({args.ray})" if args.ray else where
 
 
 def _planner_factory(planner: str, model: str | None):
@@ -193,6 +224,7 @@ def _config(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -> 
         "episodes": args.episodes,
         "seed": args.seed,
         "workers": args.workers,
+        "ray": args.ray,
         "beep": asdict(beep),
         "params": {k: _json_value(v) for k, v in asdict(params).items()},
     }
@@ -203,7 +235,7 @@ def _records(args, scenario, params, planner, interaction, beep, name: str) -> l
     records = []
     factory = _planner_factory(planner, args.model if planner == "model" else None)
     for record in evaluate(
-        scenario, args.episodes, args.seed, params, factory, interaction, args.workers, beep
+        scenario, args.episodes, args.seed, params, factory, interaction, args.pool, beep
     ):
         records.append(record)
         bar.update(len(records))
@@ -247,9 +279,7 @@ def run_table(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -
     print(format_table(rows))
     elapsed = time.monotonic() - start
     print(f"planner: {_planner_name(args.planner, args.model)}")
-    print(
-        f"{len(rows)} x {args.episodes} episodes in {elapsed:.1f} s with {args.workers} worker(s)"
-    )
+    print(f"{len(rows)} x {args.episodes} episodes in {elapsed:.1f} s with {_where(args)}")
     write_frontier(runs, args.plot)
     print(f"frontier: {args.plot}")
     if args.json:
@@ -271,7 +301,7 @@ def run(args: argparse.Namespace) -> None:
     mode = _replay_mode(args.scenario, params)
     if mode is not None:
         print(f"replay: {mode} ({params.replay_trajectories})")
-    print(f"{args.episodes} episodes in {elapsed:.1f} s with {args.workers} worker(s)")
+    print(f"{args.episodes} episodes in {elapsed:.1f} s with {_where(args)}")
     if args.json:
         config = _config(args, params, beep) | {
             "interaction": args.interaction,
@@ -302,7 +332,12 @@ def main(argv: list[str] | None = None) -> int:
         run(build_parser().parse_args(argv))
     except (UsageError, ValueError) as exc:
         print(f"sli-eval: error: {exc}", file=sys.stderr)
+        if isinstance(exc, ClusterUnavailable) and exc.stuck:
+            exit_now(2)
         return 2
+    except WorkerLost as exc:
+        print(f"sli-eval: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("sli-eval: interrupted", file=sys.stderr)
         return 130

@@ -36,6 +36,7 @@ from sli.train.collect import TRAIN_SEED_BASE, CollectConfig, collect, episode_j
 from sli.train.imitation import BCConfig, PlannerDriver, train_bc
 from sli.train.labels import class_balance, load_labels, save_labels
 from sli.train.ppo import PPOConfig, train_ppo
+from sli.train.processes import Workers
 from sli.train.progress import Progress, log
 from sli.train.sl import SLConfig, calibrate, evaluate_sli, split_by_episode, train_sli
 
@@ -52,6 +53,7 @@ class PipelineConfig:
     arch: str = "compact"
     seed: int = 0
     workers: int = 2
+    ray: str | None = None  # a Ray address, auto or local: collection and PPO run there
     collect_episodes: int = 150  # per scenario, expert-driven
     dagger_rounds: int = 6
     dagger_episodes: int = 50  # per scenario and round
@@ -158,7 +160,7 @@ def _collect(out: Path, r: int, config: PipelineConfig, cfg: CollectConfig, driv
     base = TRAIN_SEED_BASE + ROUND_SEED_STRIDE * r
     jobs = episode_jobs(SCENARIOS, episodes, base)
     bar = Progress(f"collect round {r}", len(jobs))
-    bc, _, outcomes = collect(jobs, cfg, driver, config.workers, progress=bar.update)
+    bc, _, outcomes = collect(jobs, cfg, driver, _workers(config), progress=bar.update)
     arrays.save(out / f"data/bc{r}.npz", bc)
     result = {
         "episodes": len(jobs),
@@ -211,7 +213,7 @@ def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
         base = LABEL_SEED_BASE + batch * config.label_episodes
         jobs = episode_jobs(SCENARIOS, config.label_episodes, base)
         bar = Progress(f"oracle labels, batch {batch + 1}", len(jobs))
-        _, labels, done = collect(jobs, cfg, driver, config.workers, progress=bar.update)
+        _, labels, done = collect(jobs, cfg, driver, _workers(config), progress=bar.update)
         batches.append(labels)
         outcomes += done
         episodes += len(jobs)
@@ -271,8 +273,12 @@ def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> 
 
 def _ppo(out: Path, config: PipelineConfig, command: str) -> dict:
     return train_ppo(
-        out / "ckpt/imitation.pt", out, config.ppo, config.seed, config.workers, command
+        out / "ckpt/imitation.pt", out, config.ppo, config.seed, _workers(config), command
     )
+
+
+def _workers(config: PipelineConfig) -> Workers:
+    return Workers(config.workers, config.ray)
 
 
 def _export(checkpoint: Path, onnx: Path) -> dict:

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 # Imported once by the fork server, so each worker starts with the simulator already loaded.
 # Torch is left out on purpose: a worker that needs it imports it fresh.
 _PRELOAD = ["sli.train.evaluate", "sli.train.collect", "sli.train.envs"]
-MAX_WORKERS = 64  # simulation worker processes: more than any machine here has cores
+MAX_WORKERS = 4096  # local worker processes, or Ray workers (--ray): more than any cluster here
 
 
 class WorkerLost(RuntimeError):

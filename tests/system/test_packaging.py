@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import tomllib
@@ -38,3 +39,16 @@ def test_wheel_holds_every_module_and_the_bundled_model(tmp_path):
             rel = source.relative_to(ROOT / folder)
             assert "/".join((*package.split("."), *rel.parts)) in names, source
     assert "sli/runtime/models/default.onnx" in names
+
+
+def test_the_robot_install_pulls_neither_torch_nor_ray():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+    def names(requirements: list[str]) -> set[str]:
+        return {re.split(r"[<>=!~\[; ]", r, maxsplit=1)[0].lower() for r in requirements}
+
+    assert not names(project["dependencies"]) & {"torch", "ray"}
+    extras = project["optional-dependencies"]
+    (ray,) = extras["cluster"]
+    assert re.fullmatch(r"ray==[\d.]+", ray)  # pinned: every node of a cluster needs the same
+    assert "sli-runtime[cluster]" in extras["dev"]  # the tests run a real Ray cluster
