@@ -55,8 +55,10 @@ THIRD_PARTY: dict[str, set[str]] = {
     "sim": {"numpy", "cv2", "pyrvo"},
     "models": {"numpy", "torch"},
     "export": {"numpy", "torch", "onnx", "onnxruntime", "onnxscript"},
-    "train": {"numpy", "cv2", "torch"},
+    "train": {"numpy", "cv2", "torch", "ray"},
 }
+# Libraries of an optional extra: only these modules may import them.
+CONFINED: dict[str, set[str]] = {"ray": {"sli.train.cluster"}}
 
 
 @functools.cache
@@ -102,13 +104,15 @@ def forbidden_imports(
     `line: name` entry per forbidden import, empty when it keeps them."""
     allowed_sli = {folder, *FIRST_PARTY[folder]} | (set() if folder in LEAVES else LEAVES)
     problems = []
-    for line, name in _imported(source, module or f"sli.{folder}.module", root):
+    module = module or f"sli.{folder}.module"
+    for line, name in _imported(source, module, root):
         top, *rest = name.split(".")
         if top == "sli":
             inner = ".".join(rest)
             ok = any(inner == a or inner.startswith(a + ".") for a in allowed_sli)
         else:
             ok = top in sys.stdlib_module_names or top in THIRD_PARTY[folder]
+            ok = ok and module in CONFINED.get(top, {module})
         if not ok:
             problems.append(f"{line}: {name}")
     return problems
@@ -176,6 +180,11 @@ def test_every_form_of_import_is_read():
 )
 def test_an_import_outside_the_packages_row_is_reported(folder, source, reported):
     assert forbidden_imports(folder, source) == [reported]
+
+
+def test_an_optional_extra_is_imported_by_its_own_module_only():
+    assert forbidden_imports("train", "import ray", "sli.train.cluster") == []
+    assert forbidden_imports("train", "import ray", "sli.train.ppo") == ["1: ray"]
 
 
 @pytest.mark.parametrize(
