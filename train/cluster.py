@@ -231,6 +231,7 @@ class RayGroup:
         self.ray = ray
         host = ray.remote(num_cpus=1, max_restarts=0)(_Host)
         self.actors = [host.remote(make, a) for a in args]
+        self.pids: list[int] = []  # on other nodes, perhaps: not this machine's processes
 
     def call(self, method: str, args: Sequence[tuple]) -> list:
         refs = [actor.call.remote(method, a) for actor, a in zip(self.actors, args, strict=True)]
