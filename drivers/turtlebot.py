@@ -33,12 +33,15 @@ class TurtleBot(Robot):
         *,
         kobuki_config: KobukiConfig | None = None,
         laser_timeout_s: float = 5.0,
+        laser_cluster: int = 1,
     ) -> None:
         if not laser_timeout_s > 0:
             raise ValueError(f"laser_timeout_s must be > 0, got {laser_timeout_s!r}")
         self.laser_timeout_s = laser_timeout_s
         self.base = KobukiDriver(kobuki_port, kobuki_config, _tap_for(raw_tap, "kobuki"))
-        self.laser = HokuyoDevice(hokuyo_port, raw_tap=_tap_for(raw_tap, "hokuyo"))
+        self.laser = HokuyoDevice(
+            hokuyo_port, cluster=laser_cluster, raw_tap=_tap_for(raw_tap, "hokuyo")
+        )
         self._closed = False
 
     # ----- lifecycle -----

@@ -26,9 +26,11 @@ from sli.drivers.recording_format import RecordingError
 from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
 from sli.options.parser import OneLineParser
 from sli.options.paths import writable_file
+from sli.runtime import config as config_file
 from sli.runtime.arbiter import MAX_INTERVAL_S, BeepArbiter
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
+from sli.runtime.laser import LaserSettings
 from sli.runtime.loop import Loop, LoopConfig, LoopReport
 from sli.runtime.policy import DEFAULT_MODEL, Policy, PolicyError
 from sli.runtime.realtime import make_realtime
@@ -63,6 +65,16 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sli-runtime",
         description="Run the SLI navigation policy (ONNX) in a fixed-rate loop on a robot: "
         "observation, policy, beep arbiter, safety supervisor, zenoh telemetry.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE.toml",
+        help="configuration file (docs/robot-setup.md); flags given here override it",
+    )
+    p.add_argument(
+        "--print-config", action="store_true", help="print the effective configuration and exit"
     )
     p.add_argument("--robot", choices=ROBOTS, default="sim", help="which robot (default: sim)")
     p.add_argument(
@@ -187,12 +199,15 @@ def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Ro
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     if args.robot == "kobuki":
+        from sli.drivers.kobuki import KobukiConfig
         from sli.drivers.turtlebot import TurtleBot
 
         return TurtleBot(
             kobuki_port=args.kobuki_port,
             hokuyo_port=args.hokuyo_port,
             raw_tap=None if recorder is None else recorder.device_tap,
+            kobuki_config=KobukiConfig(command_timeout_s=args.kobuki_cmd_vel_timeout),
+            laser_cluster=args.laser_cluster,
         )
     if args.replay is None:
         raise UsageError("--robot replay needs --replay FILE.mcap")
@@ -227,6 +242,25 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
             odometry_timeout_s=args.odom_timeout,
             tracks_timeout_s=args.tracks_timeout,
             tracks_required=pedestrians != "none",
+            v_max=args.safety_v_max,
+            w_min=-args.safety_w_max,
+            w_max=args.safety_w_max,
+            v_accel=args.safety_v_accel,
+            v_decel=args.safety_v_decel,
+            w_accel=args.safety_w_accel,
+            w_decel=args.safety_w_decel,
+            contact_clear_hold_s=args.safety_contact_clear_hold,
+            battery_stop_v=args.safety_battery_stop_v,
+            battery_warn_v=args.safety_battery_warn_v,
+        )
+        laser = LaserSettings(
+            x=args.laser_x,
+            y=args.laser_y,
+            yaw=args.laser_yaw,
+            angle_min=args.laser_angle_min,
+            angle_max=args.laser_angle_max,
+            skip=args.laser_skip,
+            frame_id=args.laser_frame_id,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -239,8 +273,24 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
         pedestrians=pedestrians,
         max_goal_distance=args.max_goal_distance,
         print_status=None if args.quiet else _print_status,
+        laser=laser,
+        inputs=enabled_inputs(args),
     )
     return policy, arbiter, config, safety
+
+
+def enabled_inputs(args: argparse.Namespace) -> tuple[str, ...]:
+    """The inputs that can move the robot and are switched on, for the status line and events."""
+    return ("goals (zenoh sli/<id>/goal)",) if args.accept_goals and not args.no_telemetry else ()
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line over the configuration file (`--config`) over the defaults."""
+    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(argv)
+    file_values = {} if args.config is None else config_file.load(args.config)
+    return config_file.apply(args, file_values, config_file.explicit_dests(parser, argv))
 
 
 def _print_status(line: str) -> None:
@@ -278,7 +328,14 @@ def summary(report: LoopReport) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = parse_args(argv)
+    except config_file.ConfigError as exc:
+        print(f"sli-runtime: {exc}", file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(config_file.effective(args), end="")
+        return 0
     # Drivers report reconnects and device trouble through logging: one line each on stderr.
     logging.basicConfig(
         level=logging.WARNING, format="sli-runtime: %(levelname)s: %(name)s: %(message)s"

@@ -20,6 +20,7 @@ import numpy as np
 from sli.drivers.base import DeviceStatus, Odometry, Robot, Scan, Tracks
 from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.goal import Goal, GoalError, check_goal, goal_reached
+from sli.runtime.laser import LaserSettings, ScanFilter
 from sli.runtime.observation import ObservationBuilder
 from sli.runtime.policy import Policy
 from sli.runtime.recording import RunRecorder
@@ -68,6 +69,8 @@ class LoopConfig:
     pedestrians: str = "sim"  # where tracks come from: sim (the robot), zenoh, none
     max_goal_distance: float = 20.0
     print_status: Callable[[str], None] | None = None  # gets a one-line status each second
+    laser: LaserSettings = field(default_factory=LaserSettings)  # mount pose, window, skip
+    inputs: tuple[str, ...] = ()  # enabled inputs that move the robot, e.g. "goals (zenoh)"
 
 
 @dataclass
@@ -119,7 +122,8 @@ class Loop:
         self.telemetry = telemetry
         self.recorder = recorder
         self.notifier = notifier or SdNotifier(None)
-        self.builder = ObservationBuilder(policy.spec)
+        self.builder = ObservationBuilder(policy.spec, laser_pose=config.laser.mount)
+        self.scan_filter = ScanFilter(config.laser)
         self.period_ns = round(1e9 / config.rate_hz)
         self.goal: Goal | None = None
         self._pending_goal = goal  # checked against the first odometry, like a zenoh goal
@@ -153,6 +157,8 @@ class Loop:
         if self.episodes is not None:
             self._start_episode(start)
         deadline = start
+        if self.config.inputs:
+            self._event(start, "inputs_enabled", inputs=list(self.config.inputs))
         self.notifier.ready("loop running")
         while not self._stop_requested and not self._finished(start, deadline):
             self._tick(deadline)
@@ -187,7 +193,7 @@ class Loop:
         robot = self.robot
         robot.poll(now)
         scan, odom, safety, devices = (
-            robot.scan(),
+            self.scan_filter(robot.scan()),
             robot.odometry(),
             robot.safety(),
             robot.devices(),
@@ -394,10 +400,11 @@ class Loop:
             else math.nan
         )
         state = "ok" if not self.command.stopped else "stop:" + ",".join(self.command.reasons)
+        inputs = f" | inputs on: {', '.join(self.config.inputs)}" if self.config.inputs else ""
         return (
             f"ticks {self.report.ticks} | tick p99 {self.tick_hist.quantile_ms(0.99):.2f} ms | "
             f"overruns {self.report.overruns} | beeps {self.report.beeps} | "
-            f"goal {distance:.2f} m | {state}"
+            f"goal {distance:.2f} m | {state}{inputs}"
         )
 
     def _final_report(self) -> LoopReport:

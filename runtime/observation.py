@@ -60,30 +60,45 @@ class _BeamLookup:
     query_a: np.ndarray  # intp [S*S]
     query_b: np.ndarray  # intp [S*S]
     table: np.ndarray  # float32 [levels, m + 1], refilled every tick; last column −inf
-    cos: np.ndarray  # float64 [n]: hits are placed in float64, so that a hit on a cell
-    sin: np.ndarray  # float64 [n]   boundary lands where a float64 reference puts it
+    # Robot-frame beam directions, float64 [n]: hits are placed in float64, so that a hit on a
+    # cell boundary lands where a float64 reference puts it.
+    cos: np.ndarray
+    sin: np.ndarray
 
 
 class ObservationBuilder:
     """Builds spec-v1 observations into preallocated arrays.
 
-    `angles` (the scan's beam angles, rad, robot frame) may be given up front so that the first
+    `angles` (the scan's beam angles, rad, laser frame) may be given up front so that the first
     `build()` does not pay for the beam lookup; a scan with other angles rebuilds it.
+    `laser_pose` is where the laser sits on the base, (x, y, yaw) in the robot frame: beams are
+    traced from there, so that a scan needs no resampling (the identity: the robot centre).
     """
 
-    def __init__(self, spec: ObsSpec = SPEC_V1, angles: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        spec: ObsSpec = SPEC_V1,
+        angles: np.ndarray | None = None,
+        laser_pose: Pose = (0.0, 0.0, 0.0),
+    ) -> None:
         self.spec = spec
+        self.laser_pose = laser_pose
         size, res, half = spec.map_size, spec.resolution, spec.half_extent
         # Cell centres in the robot frame: row 0 is +half (ahead), column 0 is +half (left).
         centres = half - (np.arange(size) + 0.5) * res
-        cell_x = np.repeat(centres, size)
-        cell_y = np.tile(centres, size)
+        robot_x = np.repeat(centres, size)
+        robot_y = np.tile(centres, size)
+        # The same in the laser frame, where beams start and their angles count.
+        lx, ly, lyaw = laser_pose
+        c, s = math.cos(lyaw), math.sin(lyaw)
+        cell_x = c * (robot_x - lx) + s * (robot_y - ly)
+        cell_y = -s * (robot_x - lx) + c * (robot_y - ly)
         self._cell_rho = np.hypot(cell_x, cell_y).astype(np.float32)
         # The angular sector each cell covers, from its corners (relative to its centre's
-        # bearing, so that sectors behind the robot may run past ±π).
+        # bearing, so that sectors behind the laser may run past ±π).
         phi = np.arctan2(cell_y, cell_x)
         corners = [
-            np.arctan2(cell_y + dy, cell_x + dx) - phi
+            np.arctan2(cell_y + (c * dx + s * dy), cell_x + (-s * dx + c * dy)) - phi
             for dx in (-res / 2, res / 2)
             for dy in (-res / 2, res / 2)
         ]
@@ -92,7 +107,7 @@ class ObservationBuilder:
         # common angles) counts for the cells on both sides despite rounding.
         self._sector_lo = phi + corners.min(axis=0) - 1e-9
         self._sector_hi = phi + corners.max(axis=0) + 1e-9
-        self._footprint = np.flatnonzero(self._cell_rho <= spec.robot_radius)
+        self._footprint = np.flatnonzero(np.hypot(robot_x, robot_y) <= spec.robot_radius)
         # Pedestrian disks are drawn on a padded copy of the grid, so that a disk crossing the
         # map edge needs no bounds checks: the window of cells around a pedestrian's own cell
         # that can hold disk cells, and positions clamped to just beyond the reach of the map.
@@ -143,7 +158,8 @@ class ObservationBuilder:
     ) -> Observation:
         """Render one observation.
 
-        scan_ranges/scan_angles: the laser in the robot frame (None: no scan, all unknown).
+        scan_ranges/scan_angles: the laser in its own frame, placed on the robot by
+        `laser_pose` (None: no scan, all unknown).
         pose: robot (x, y, yaw) in the odometry frame. ped_positions/ped_velocities: [n, 2] in
         the odometry frame (None or n = 0: empty pedestrian map). goal: (x, y) or (x, y, yaw) in
         the odometry frame, yaw None or NaN when not given (None: no goal, zero goal vector).
@@ -225,8 +241,8 @@ class ObservationBuilder:
             query_a=query_a.astype(np.intp),
             query_b=query_b.astype(np.intp),
             table=table,
-            cos=np.cos(angles.astype(np.float64)),
-            sin=np.sin(angles.astype(np.float64)),
+            cos=np.cos(angles.astype(np.float64) + self.laser_pose[2]),
+            sin=np.sin(angles.astype(np.float64) + self.laser_pose[2]),
         )
         self._lookup = lookup
         self._free_dist = np.empty(n, np.float32)
@@ -280,8 +296,9 @@ class ObservationBuilder:
         # occupied: every hit's own cell, whichever beam owns that cell
         r = ranges[hit].astype(np.float64)
         half, res, size = spec.half_extent, spec.resolution, spec.map_size
-        rows = np.floor((half - r * lookup.cos[hit]) / res)
-        cols = np.floor((half - r * lookup.sin[hit]) / res)
+        lx, ly, _ = self.laser_pose
+        rows = np.floor((half - (lx + r * lookup.cos[hit])) / res)
+        cols = np.floor((half - (ly + r * lookup.sin[hit])) / res)
         in_map = (rows >= 0) & (rows < size) & (cols >= 0) & (cols < size)
         flat[(rows[in_map] * size + cols[in_map]).astype(np.intp)] = spec.occupied
         flat[self._footprint] = spec.footprint

@@ -5,7 +5,7 @@
 #   /etc/systemd/system/                 sli-runtime.service, sli-record@.service
 #   /etc/udev/rules.d/99-sli-robot.rules /dev/kobuki and /dev/hokuyo
 #   /etc/modules-load.d/sli-robot.conf   the USB serial drivers, loaded at boot
-#   /etc/sli/*.env                       configuration, never overwritten (defaults in *.env.default)
+#   /etc/sli/*.env, /etc/sli/robot.toml  configuration, never overwritten (defaults in *.default)
 # and creates the system user `sli` (group dialout). Safe to run again: unchanged files are left
 # alone, and udev/systemd are reloaded only when their files changed.
 set -euo pipefail
@@ -190,12 +190,13 @@ if install_file "$SRC/systemd/sli-robot-modules.conf" /etc/modules-load.d/sli-ro
 fi
 install_config "$SRC/systemd/sli-runtime.env" /etc/sli/sli-runtime.env
 install_config "$SRC/systemd/sli-record.env" /etc/sli/sli-record.env
+install_config "$SRC/systemd/robot.toml" /etc/sli/robot.toml
 reload_services
 
 cat <<EOF
 
 Next steps (details in $PREFIX/doc/robot-setup.md):
-  1. Set the arguments in /etc/sli/sli-runtime.env.
+  1. Set the robot's configuration in /etc/sli/robot.toml.
   2. Plug in the base and the laser: ls -l /dev/kobuki /dev/hokuyo
   3. systemctl enable --now sli-runtime.service
   4. systemctl status sli-runtime.service; journalctl -u sli-runtime.service -f

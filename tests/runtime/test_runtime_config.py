@@ -1,4 +1,4 @@
-"""The shipped robot configuration is a valid `sli-runtime` command line."""
+"""The shipped robot configuration is a valid `sli-runtime` command line and file."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 from locations import ROOT
 
-from sli.runtime.cli import build_parser
+from sli.runtime.cli import parse_args
 
 
 def _env_value(path: Path, key: str) -> str:
@@ -18,9 +18,9 @@ def _env_value(path: Path, key: str) -> str:
 
 
 def test_service_arguments_parse():
-    args = build_parser().parse_args(
-        shlex.split(_env_value(ROOT / "systemd" / "sli-runtime.env", "SLI_ARGS"))
-    )
+    argv = shlex.split(_env_value(ROOT / "systemd" / "sli-runtime.env", "SLI_ARGS"))
+    assert argv == ["--config", "/etc/sli/robot.toml"]  # where install.sh puts robot.toml
+    args = parse_args(["--config", str(ROOT / "systemd" / "robot.toml")])
     assert args.robot == "kobuki"
     assert (args.kobuki_port, args.hokuyo_port) == ("/dev/kobuki", "/dev/hokuyo")
     assert args.realtime

@@ -245,6 +245,8 @@ INSTALLED = {
     "etc/sli/sli-runtime.env.default": "systemd/sli-runtime.env",
     "etc/sli/sli-record.env": "systemd/sli-record.env",
     "etc/sli/sli-record.env.default": "systemd/sli-record.env",
+    "etc/sli/robot.toml": "systemd/robot.toml",
+    "etc/sli/robot.toml.default": "systemd/robot.toml",
     "opt/sli/doc/robot-setup.md": "docs/robot-setup.md",
 }
 
@@ -278,7 +280,7 @@ def test_install_is_idempotent_and_keeps_the_operators_config(tmp_path: Path, fa
     assert second.returncode == 0, second.stderr
     assert _tree(root) == first
     assert "installed" not in second.stdout
-    assert second.stdout.count("unchanged") == 7
+    assert second.stdout.count("unchanged") == 8
 
     # The operator's configuration survives; a changed unit and a changed mode are put back.
     config = root / "etc/sli/sli-runtime.env"
