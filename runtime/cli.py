@@ -60,12 +60,25 @@ class UsageError(Exception):
     """Bad input that ends the program with one line and exit code 2."""
 
 
+class _DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Adds each option's default to its help, unless the help names it or there is none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default is None or default is False or default == []:
+            return text
+        if default is argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)".lstrip()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(
         prog="sli-runtime",
         description="Run the SLI navigation policy (ONNX) in a fixed-rate loop on a robot: "
         "observation, policy, beep arbiter, safety supervisor, zenoh telemetry.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelpFormatter,
     )
     p.add_argument(
         "--config",
@@ -110,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no status lines")
 
     sim = p.add_argument_group("simulator (--robot sim)")
-    sim.add_argument("--scenario", choices=SCENARIOS, default="random")
+    sim.add_argument("--scenario", choices=SCENARIOS, default="random", help="crowd scenario")
     sim.add_argument(
         "--trajectories",
         type=Path,
@@ -141,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=real(0, MAX_COORDINATE, above=True, unit="m"),
         default=DEFAULT_MAX_DISTANCE,
         metavar="M",
+        help="refuse goals farther from the robot",
     )
     nav.add_argument(
         "--interaction",
@@ -148,13 +162,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="when to beep: sli (the model), sli:D (the model, while somebody is within D m), "
         "fd:D, fdv:D,V or none (default: sli)",
     )
-    nav.add_argument("--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD)
-    nav.add_argument("--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS)
+    nav.add_argument(
+        "--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD, help="beep probability"
+    )
+    nav.add_argument(
+        "--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS, help="below the threshold"
+    )
     nav.add_argument(
         "--beep-interval",
         type=real(0, MAX_INTERVAL_S, unit="s"),
         default=BEEP_INTERVAL_S,
         metavar="S",
+        help="least time between beep starts",
     )
     nav.add_argument(
         "--pedestrians",
@@ -166,17 +185,31 @@ def build_parser() -> argparse.ArgumentParser:
     safety = p.add_argument_group("safety (timeouts in s, at most 1; docs/safety.md)")
     defaults = SafetyConfig()
     stale = real(0, MAX_STALE_S, above=True, unit="s")
-    safety.add_argument("--scan-timeout", type=stale, default=defaults.scan_timeout_s, metavar="S")
     safety.add_argument(
-        "--odom-timeout", type=stale, default=defaults.odometry_timeout_s, metavar="S"
+        "--scan-timeout",
+        type=stale,
+        default=defaults.scan_timeout_s,
+        metavar="S",
+        help="stop on an older scan",
     )
     safety.add_argument(
-        "--tracks-timeout", type=stale, default=defaults.tracks_timeout_s, metavar="S"
+        "--odom-timeout",
+        type=stale,
+        default=defaults.odometry_timeout_s,
+        metavar="S",
+        help="stop on older odometry",
+    )
+    safety.add_argument(
+        "--tracks-timeout",
+        type=stale,
+        default=defaults.tracks_timeout_s,
+        metavar="S",
+        help="stop on older tracks",
     )
 
     devices = p.add_argument_group("devices (--robot kobuki)")
-    devices.add_argument("--kobuki-port", default="/dev/kobuki", metavar="PATH")
-    devices.add_argument("--hokuyo-port", default="/dev/hokuyo", metavar="PATH")
+    devices.add_argument("--kobuki-port", default="/dev/kobuki", metavar="PATH", help="base")
+    devices.add_argument("--hokuyo-port", default="/dev/hokuyo", metavar="PATH", help="laser")
 
     tele = p.add_argument_group("telemetry")
     tele.add_argument(
