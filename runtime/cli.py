@@ -35,6 +35,7 @@ from sli.runtime.loop import Loop, LoopConfig, LoopReport
 from sli.runtime.policy import DEFAULT_MODEL, Policy, PolicyError
 from sli.runtime.realtime import make_realtime
 from sli.runtime.recording import RunRecorder
+from sli.runtime.ros2.options import add_ros2_arguments
 from sli.runtime.safety import MAX_STALE_S, SafetyConfig, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.telemetry import Telemetry, check_robot_id
@@ -177,9 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     nav.add_argument(
         "--pedestrians",
-        choices=("sim", "zenoh", "none"),
-        help="pedestrian tracks: the simulator's, an external tracker on sli/<id>/pedestrians, "
-        "or none (default: sim on the simulator, zenoh on a real robot)",
+        choices=("sim", "zenoh", "ros2", "none"),
+        help="pedestrian tracks: the simulator's, an external tracker on sli/<id>/pedestrians "
+        "or on ROS 2 /people (with --ros2), or none (default: sim on the simulator, zenoh on a "
+        "real robot)",
     )
 
     safety = p.add_argument_group("safety (timeouts in s, at most 1; docs/safety.md)")
@@ -219,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tele.add_argument("--no-telemetry", action="store_true", help="open no zenoh session")
     add_zenoh_arguments(p)
+    add_ros2_arguments(p)
     return p
 
 
@@ -269,6 +272,8 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
     )
     if pedestrians == "sim" and args.robot != "sim":
         raise UsageError("--pedestrians sim needs --robot sim")
+    if pedestrians == "ros2" and not args.ros2:
+        raise UsageError("--pedestrians ros2 needs --ros2")
     try:
         safety = SafetyConfig(
             scan_timeout_s=args.scan_timeout,
@@ -314,7 +319,10 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
 
 def enabled_inputs(args: argparse.Namespace) -> tuple[str, ...]:
     """The inputs that can move the robot and are switched on, for the status line and events."""
-    return ("goals (zenoh sli/<id>/goal)",) if args.accept_goals and not args.no_telemetry else ()
+    if not args.accept_goals:
+        return ()
+    zenoh_goals = () if args.no_telemetry else ("goals (zenoh sli/<id>/goal)",)
+    return zenoh_goals + (("goals (ROS 2 /goal_pose)",) if args.ros2 else ())
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -401,9 +409,11 @@ def _run(args: argparse.Namespace) -> int:
 
     loops: list[Loop] = []  # the status queryable may be asked before the loop exists
     with ExitStack() as stack:
-        telemetry = None
-        if not args.no_telemetry:
+        telemetry = ros2 = None
+        if not args.no_telemetry or args.ros2:
             session = open_session(options_from_args(args))
+            stack.callback(session.close)  # after telemetry and ROS 2 have undeclared
+        if not args.no_telemetry:
             telemetry = stack.enter_context(
                 Telemetry(
                     session,
@@ -411,9 +421,10 @@ def _run(args: argparse.Namespace) -> int:
                     accept_goals=args.accept_goals,
                     status=lambda: _status(loops[0], policy, config) if loops else {},
                     clock=clock.now_ns,
-                    own_session=True,
                 )
             )
+        if args.ros2:
+            ros2 = stack.enter_context(_open_ros2(args, session, clock, policy, config))
         recorder = None
         if args.record is not None:
             recorder = stack.enter_context(_open_recorder(args, policy))
@@ -431,6 +442,7 @@ def _run(args: argparse.Namespace) -> int:
             telemetry=telemetry,
             notifier=notifier,
             recorder=None if recorder is None else RunRecorder(recorder),
+            ros2=ros2,
         )
         loops.append(loop)
         stops: list[str] = []
@@ -459,6 +471,19 @@ def _run(args: argparse.Namespace) -> int:
     if args.stats_json:
         _write_json(args.stats_json, asdict(report))
     return 0
+
+
+def _open_ros2(args, session, clock, policy: Policy, config: LoopConfig) -> Any:
+    """The ROS 2 bridge; rosbags is imported only when it is asked for."""
+    from sli.runtime.ros2 import options
+    from sli.runtime.ros2.bridge import Ros2Bridge
+    from sli.runtime.ros2.rmw_zenoh import Ros2NameError
+
+    try:
+        ros2 = options.options_from_args(args, config.laser, policy.spec.pedestrian_radius)
+        return Ros2Bridge(session, ros2, clock.now_ns)
+    except (ValueError, Ros2NameError) as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _open_recorder(args: argparse.Namespace, policy: Policy) -> Recorder:

@@ -72,7 +72,7 @@ KEYS: tuple[Key, ...] = (
     Key("navigation", "beep_threshold", "beep_threshold", float, low=0.0, high=1.0),
     Key("navigation", "beep_hysteresis", "beep_hysteresis", float, low=0.0, high=1.0),
     Key("navigation", "beep_interval", "beep_interval", float, low=0.0),
-    Key("navigation", "pedestrians", "pedestrians", str, choices=("sim", "zenoh", "none")),
+    Key("navigation", "pedestrians", "pedestrians", str, choices=("sim", "zenoh", "ros2", "none")),
     # safety: the timeouts are flags too, the limits live only here
     Key("safety", "scan_timeout", "scan_timeout", float, positive=True),
     Key("safety", "odom_timeout", "odom_timeout", float, positive=True),
@@ -107,6 +107,11 @@ KEYS: tuple[Key, ...] = (
     Key("zenoh", "listen", "listen", list),
     Key("zenoh", "connect", "connect", list),
     Key("zenoh", "multicast", "no_multicast", bool, invert=True),
+    # ROS 2 over zenoh (docs/ros2.md)
+    Key("ros2", "enabled", "ros2", bool),
+    Key("ros2", "domain_id", "ros_domain_id", int, low=0, high=232),
+    Key("ros2", "namespace", "ros_namespace", str),
+    Key("ros2", "node_name", "ros_node_name", str),
 )
 CONFIG_ONLY = {key.dest: key.default for key in KEYS if key.default is not None}
 _BY_SECTION: dict[str, dict[str, Key]] = {}
@@ -225,7 +230,7 @@ def effective(args: argparse.Namespace) -> str:
         value = getattr(args, key.dest, None)
         if key.invert and value is not None:
             value = not value
-        if value is None or (key.kind is list and not value):
+        if value is None or value == "" or (key.kind is list and not value):
             lines.append(f"# {key.name} = (not set)")
         else:
             lines.append(f"{key.name} = {_toml(value)}")

@@ -52,6 +52,15 @@ class Telemetry(Protocol):
     def latest_tracks(self) -> Tracks | None: ...
 
 
+class Ros2(Protocol):
+    """What the loop uses of `sli.runtime.ros2.bridge.Ros2Bridge` (None: ROS 2 off)."""
+
+    def publish(self, now_ns: int, **readings: Any) -> None: ...
+    def take_goal(self) -> tuple[float, float, float] | None: ...
+    def latest_tracks(self) -> Tracks | None: ...
+    def pop_events(self) -> list[tuple[str, dict[str, Any]]]: ...
+
+
 class Episodes(Protocol):
     """A robot that runs scored episodes with their own goals (the simulator)."""
 
@@ -66,7 +75,7 @@ class LoopConfig:
     duration_s: float | None = None  # stop after this much loop time
     episodes: int | None = None  # stop after this many finished episodes (simulator)
     seed: int = 0  # first episode's seed; episode i uses seed + i
-    pedestrians: str = "sim"  # where tracks come from: sim (the robot), zenoh, none
+    pedestrians: str = "sim"  # where tracks come from: sim (the robot), zenoh, ros2, none
     max_goal_distance: float = 20.0
     print_status: Callable[[str], None] | None = None  # gets a one-line status each second
     laser: LaserSettings = field(default_factory=LaserSettings)  # mount pose, window, skip
@@ -112,8 +121,10 @@ class Loop:
         telemetry: Telemetry | None = None,
         notifier: SdNotifier | None = None,
         recorder: RunRecorder | None = None,
+        ros2: Ros2 | None = None,
     ) -> None:
         self.robot = robot
+        self.ros2 = ros2
         self.policy = policy
         self.supervisor = supervisor
         self.arbiter = arbiter
@@ -241,6 +252,11 @@ class Loop:
         t5 = perf()
 
         self._publish(now, odom, scan, obs, cmd, beep)
+        if self.ros2 is not None:
+            self.ros2.publish(
+                now, scan=scan, odom=odom, tracks=tracks, command=(cmd.v, cmd.omega), beep=beep,
+                sensor_map=obs.sensor_map, resolution=self.policy.spec.resolution,
+            )  # fmt: skip
         if self.recorder is not None:
             self.recorder.tick(
                 now, scan=scan, odometry=odom, safety=safety, devices=devices,
@@ -278,6 +294,8 @@ class Loop:
             return self.robot.tracks()
         if source == "zenoh" and self.telemetry is not None:
             return self.telemetry.latest_tracks()
+        if source == "ros2" and self.ros2 is not None:
+            return self.ros2.latest_tracks()
         return None
 
     def _take_inputs(self, now: int, odom: Odometry | None) -> None:
@@ -289,6 +307,12 @@ class Loop:
             else:
                 self.supervisor.release_estop()
             goal = telemetry.take_goal()
+            if goal is not None:
+                self._pending_goal = goal
+        if self.ros2 is not None:
+            for kind, details in self.ros2.pop_events():
+                self._event(now, kind, **details)
+            goal = self.ros2.take_goal()
             if goal is not None:
                 self._pending_goal = goal
         if self._pending_goal is not None and odom is not None:

@@ -1,0 +1,300 @@
+"""The runtime's readings as ROS 2 messages (rosbags classes), and ROS 2 inputs back.
+
+Frames (REP-105): `odom` → `base_footprint` (odometry) → `base_link` (identity: the Kobuki has
+no offset between them) → the laser frame (the mount pose). Scan ranges keep REP-117's meaning:
++inf is "no return within range", NaN an invalid reading, as in `sli.drivers.base.Scan`.
+Stamps are UNIX-epoch times (`builtin_interfaces/Time`).
+
+Parsers take hostile bytes: everything that comes over the network is refused with an
+`InputError` (one line) unless it parses within limits.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from typing import Any
+
+import numpy as np
+
+from sli.drivers.base import Odometry, Scan, Tracks
+from sli.runtime.ros2 import types as t
+
+ODOM_FRAME = "odom"
+FOOTPRINT_FRAME = "base_footprint"
+BASE_FRAME = "base_link"
+
+MAX_GOAL_BYTES = 4096
+MAX_PEOPLE_BYTES = 256 * 1024
+MAX_PEOPLE = 200
+MAX_COORDINATE = 1e4  # m: tracks and goals beyond this are garbage, not far away
+
+# OccupancyGrid values of the sensor map's cells (spec v1: free 1.0, occupied 0.0, unknown 0.78,
+# footprint 0.39 — the robot's own cells are free space for a map viewer).
+_OCCUPIED, _FREE, _UNKNOWN = 100, 0, -1
+
+
+class InputError(ValueError):
+    """A ROS 2 input that is refused; the message is one line."""
+
+
+def stamp(epoch_ns: int) -> Any:
+    return t.message("builtin_interfaces/msg/Time", sec=epoch_ns // 10**9, nanosec=epoch_ns % 10**9)
+
+
+def header(epoch_ns: int, frame_id: str) -> Any:
+    return t.message("std_msgs/msg/Header", stamp=stamp(epoch_ns), frame_id=frame_id)
+
+
+def _vector(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
+    return t.message("geometry_msgs/msg/Vector3", x=x, y=y, z=z)
+
+
+def _point(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
+    return t.message("geometry_msgs/msg/Point", x=x, y=y, z=z)
+
+
+def _yaw_quaternion(yaw: float) -> Any:
+    return t.message(
+        "geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
+    )
+
+
+def _pose(x: float, y: float, yaw: float) -> Any:
+    return t.message(
+        "geometry_msgs/msg/Pose", position=_point(x, y), orientation=_yaw_quaternion(yaw)
+    )
+
+
+def laser_scan(scan: Scan, epoch_ns: int, frame_id: str) -> Any:
+    """A LaserScan from a scan with evenly spaced angles (what every driver here makes)."""
+    angles = scan.angles
+    # over the whole fan: adjacent float32 angles differ by a few ulps less or more
+    n = len(angles)
+    increment = (float(angles[-1]) - float(angles[0])) / (n - 1) if n > 1 else 0.0
+    return t.message(
+        t.LASER_SCAN,
+        header=header(epoch_ns, frame_id),
+        angle_min=float(angles[0]) if len(angles) else 0.0,
+        angle_max=float(angles[-1]) if len(angles) else 0.0,
+        angle_increment=increment,
+        time_increment=0.0,
+        scan_time=0.0,
+        range_min=float(scan.range_min),
+        range_max=float(scan.range_max),
+        ranges=np.ascontiguousarray(scan.ranges, np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
+
+
+def odometry(odom: Odometry, epoch_ns: int) -> Any:
+    covariance = np.zeros(36, np.float64)
+    twist = t.message(
+        "geometry_msgs/msg/Twist", linear=_vector(odom.v), angular=_vector(z=odom.omega)
+    )
+    return t.message(
+        t.ODOMETRY,
+        header=header(epoch_ns, ODOM_FRAME),
+        child_frame_id=FOOTPRINT_FRAME,
+        pose=t.message(
+            "geometry_msgs/msg/PoseWithCovariance",
+            pose=_pose(odom.x, odom.y, odom.yaw),
+            covariance=covariance,
+        ),
+        twist=t.message(
+            "geometry_msgs/msg/TwistWithCovariance", twist=twist, covariance=covariance.copy()
+        ),
+    )
+
+
+def _transform(epoch_ns: int, parent: str, child: str, x: float, y: float, yaw: float) -> Any:
+    return t.message(
+        "geometry_msgs/msg/TransformStamped",
+        header=header(epoch_ns, parent),
+        child_frame_id=child,
+        transform=t.message(
+            "geometry_msgs/msg/Transform",
+            translation=_vector(x, y),
+            rotation=_yaw_quaternion(yaw),
+        ),
+    )
+
+
+def transforms(
+    odom: Odometry, epoch_ns: int, laser_frame: str, mount: tuple[float, float, float]
+) -> Any:
+    """odom → base_footprint → base_link → laser, one TFMessage."""
+    return t.message(
+        t.TF_MESSAGE,
+        transforms=[
+            _transform(epoch_ns, ODOM_FRAME, FOOTPRINT_FRAME, odom.x, odom.y, odom.yaw),
+            _transform(epoch_ns, FOOTPRINT_FRAME, BASE_FRAME, 0.0, 0.0, 0.0),
+            _transform(epoch_ns, BASE_FRAME, laser_frame, *mount),
+        ],
+    )
+
+
+def twist(v: float, omega: float) -> Any:
+    return t.message("geometry_msgs/msg/Twist", linear=_vector(v), angular=_vector(z=omega))
+
+
+def boolean(value: bool) -> Any:
+    return t.message(t.BOOL, data=value)
+
+
+def people(tracks: Tracks, epoch_ns: int) -> Any:
+    persons = [
+        t.message(
+            "people_msgs/msg/Person",
+            name=str(int(track_id)),
+            position=_point(float(p[0]), float(p[1])),
+            velocity=_point(float(v[0]), float(v[1])),
+            reliability=1.0,
+            tagnames=[],
+            tags=[],
+        )
+        for track_id, p, v in zip(tracks.ids, tracks.positions, tracks.velocities, strict=True)
+    ]
+    return t.message(t.PEOPLE, header=header(epoch_ns, ODOM_FRAME), people=persons)
+
+
+_MARKER_DEFAULTS: dict[str, Any] = {}
+
+
+def _marker(epoch_ns: int, marker_id: int, kind: int, action: int, **fields: Any) -> Any:
+    marker_class = t.typestore().types["visualization_msgs/msg/Marker"]
+    if not _MARKER_DEFAULTS:
+        _MARKER_DEFAULTS.update(
+            pose=_pose(0.0, 0.0, 0.0),
+            scale=_vector(),
+            color=t.message("std_msgs/msg/ColorRGBA", r=0.0, g=0.0, b=0.0, a=0.0),
+            lifetime=t.message("builtin_interfaces/msg/Duration", sec=0, nanosec=0),
+            frame_locked=False,
+            points=[],
+            colors=[],
+            texture_resource="",
+            texture=t.message(
+                "sensor_msgs/msg/CompressedImage",
+                header=header(0, ""),
+                format="",
+                data=np.zeros(0, np.uint8),
+            ),
+            uv_coordinates=[],
+            text="",
+            mesh_resource="",
+            mesh_file=t.message(
+                "visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, np.uint8)
+            ),
+            mesh_use_embedded_materials=False,
+        )
+    values = {**_MARKER_DEFAULTS, **fields}
+    return marker_class(
+        header=header(epoch_ns, ODOM_FRAME),
+        ns="people",
+        id=marker_id,
+        type=kind,
+        action=action,
+        **values,
+    )
+
+
+def people_markers(tracks: Tracks, epoch_ns: int, radius: float) -> Any:
+    """A cylinder per pedestrian (the observation's disk radius), after a DELETEALL, so that
+    RViz drops the people who left."""
+    marker = t.typestore().types["visualization_msgs/msg/Marker"]
+    markers = [_marker(epoch_ns, 0, marker.CUBE, marker.DELETEALL)]
+    color = t.message("std_msgs/msg/ColorRGBA", r=1.0, g=0.55, b=0.0, a=0.8)
+    for track_id, position in zip(tracks.ids, tracks.positions, strict=True):
+        markers.append(
+            _marker(
+                epoch_ns,
+                int(track_id) & 0x7FFFFFFF,
+                marker.CYLINDER,
+                marker.ADD,
+                pose=_pose(float(position[0]), float(position[1]), 0.0),
+                scale=_vector(2 * radius, 2 * radius, 1.7),
+                color=color,
+            )
+        )
+    return t.message(t.MARKER_ARRAY, markers=markers)
+
+
+def occupancy_grid(sensor_map: np.ndarray, resolution: float, epoch_ns: int) -> Any:
+    """The observation's egocentric sensor map (spec v1: row 0 ahead, column 0 left) as an
+    OccupancyGrid in `base_link` (row-major from the cell at -x, -y)."""
+    grid = sensor_map.reshape(sensor_map.shape[-2:])
+    size = grid.shape[0]
+    values = np.full(grid.shape, _FREE, np.int8)
+    values[grid == 0.0] = _OCCUPIED
+    values[np.isclose(grid, 0.78)] = _UNKNOWN
+    data = values[::-1, ::-1].T  # [y index, x index], both counted from -half
+    half = size * resolution / 2
+    info = t.message(
+        "nav_msgs/msg/MapMetaData",
+        map_load_time=stamp(epoch_ns),
+        resolution=float(resolution),
+        width=size,
+        height=size,
+        origin=_pose(-half, -half, 0.0),
+    )
+    return t.message(
+        t.OCCUPANCY_GRID,
+        header=header(epoch_ns, BASE_FRAME),
+        info=info,
+        data=np.ascontiguousarray(data).reshape(-1),
+    )
+
+
+# ---------------------------------------------------------------------------------- inputs
+
+
+def _decode(data: bytes, typename: str, limit: int) -> Any:
+    if len(data) > limit:
+        raise InputError(f"{len(data)} bytes, more than {limit}")
+    try:
+        return t.deserialize(data, typename)
+    except Exception as err:  # rosbags raises what its parser hits: all of it means "malformed"
+        raise InputError(f"not a CDR {typename.split('/')[-1]} ({type(err).__name__})") from None
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in values)
+
+
+def parse_goal_pose(data: bytes) -> tuple[float, float, float]:
+    """(x, y, yaw) in the odometry frame from a CDR PoseStamped (what RViz's 2D Goal Pose
+    sends); the frame must be `odom`, the only one the robot knows."""
+    msg = _decode(data, t.POSE_STAMPED, MAX_GOAL_BYTES)
+    frame = msg.header.frame_id
+    if frame.lstrip("/") != ODOM_FRAME:
+        raise InputError(f"goal in frame {frame[:40]!r}, the robot knows only {ODOM_FRAME!r}")
+    p, q = msg.pose.position, msg.pose.orientation
+    if not _finite(p.x, p.y, p.z, q.x, q.y, q.z, q.w):
+        raise InputError("goal pose is not finite or out of range")
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if not 0.5 < norm < 1.5:
+        raise InputError(f"goal orientation is not a unit quaternion (norm {norm:.3g})")
+    yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    return p.x, p.y, yaw
+
+
+def parse_people(data: bytes, arrival_ns: int) -> Tracks:
+    """Tracks from a CDR people_msgs/People in the odometry frame, stamped on arrival."""
+    msg = _decode(data, t.PEOPLE, MAX_PEOPLE_BYTES)
+    frame = msg.header.frame_id
+    if frame.lstrip("/") != ODOM_FRAME:
+        raise InputError(f"people in frame {frame[:40]!r}, the robot knows only {ODOM_FRAME!r}")
+    if len(msg.people) > MAX_PEOPLE:
+        raise InputError(f"{len(msg.people)} people, more than {MAX_PEOPLE}")
+    ids = np.zeros(len(msg.people), np.int64)
+    positions = np.zeros((len(msg.people), 2), np.float32)
+    velocities = np.zeros((len(msg.people), 2), np.float32)
+    for i, person in enumerate(msg.people):
+        p, v = person.position, person.velocity
+        if not _finite(p.x, p.y, v.x, v.y):
+            raise InputError(f"person {i}: position or velocity not finite or out of range")
+        name = person.name
+        ids[i] = int(name) if name.isdigit() and len(name) < 18 else zlib.crc32(name.encode())
+        positions[i] = (p.x, p.y)
+        velocities[i] = (v.x, v.y)
+    return Tracks(ids=ids, positions=positions, velocities=velocities, stamp_ns=arrival_ns)
