@@ -1,3 +1,4 @@
 """ROS 2 over zenoh without a ROS install: rmw_zenoh's keys, liveliness tokens and attachments
-(`rmw_zenoh`), CDR messages through rosbags (`types`, `messages`), and the bridge that the loop
-publishes through (`bridge`). docs/ros2.md says what a ROS 2 user runs to see the robot."""
+(`rmw_zenoh`), the inputs parsed from CDR (`inputs`), and the bridge that the loop publishes
+through (`bridge`). The messages themselves come from `sli.drivers.ros2_messages` (the
+recordings use them too). docs/ros2.md says what a ROS 2 user runs to see the robot."""

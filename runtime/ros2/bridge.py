@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from sli.drivers import ros2_messages as m
+from sli.drivers import ros2_types as t
 from sli.drivers.base import Odometry, Scan, Tracks
-from sli.runtime.ros2 import messages as m
-from sli.runtime.ros2 import types as t
+from sli.runtime.ros2 import inputs
 from sli.runtime.ros2.options import Ros2Options
 from sli.runtime.ros2.rmw_zenoh import Node, NodeName, Publisher
 from sli.runtime.telemetry import INPUT_EVENTS_HZ, EventBudget, RateLimiter
@@ -165,15 +166,15 @@ class Ros2Bridge:
             self._reject("goal", "goals are off (accept_goals in the configuration)")
             return
         try:
-            self._goals.append(m.parse_goal_pose(_payload(sample)))
-        except m.InputError as err:
+            self._goals.append(inputs.parse_goal_pose(_payload(sample)))
+        except inputs.InputError as err:
             self._reject("goal", str(err))
 
     def _on_people(self, sample: zenoh.Sample) -> None:
         arrival_ns = self._clock()
         try:
-            self._tracks = m.parse_people(_payload(sample), arrival_ns)
-        except m.InputError as err:
+            self._tracks = inputs.parse_people(_payload(sample), arrival_ns)
+        except inputs.InputError as err:
             self._reject("people", str(err))
 
     def _reject(self, name: str, reason: str) -> None:
@@ -197,5 +198,5 @@ class Ros2Bridge:
 
 def _payload(sample: zenoh.Sample) -> bytes:
     if sample.kind != zenoh.SampleKind.PUT:
-        raise m.InputError("a delete carries no message")
+        raise inputs.InputError("a delete carries no message")
     return sample.payload.to_bytes()

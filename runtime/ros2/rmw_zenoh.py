@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from sli.runtime.ros2.types import dds_name, type_hash
+from sli.drivers.ros2_types import dds_name, type_hash
 
 LIVELINESS_PREFIX = "@ros2_lv"
 # The QoS chunk of a token for the default profile (reliable, volatile, keep last 10): empty

@@ -15,11 +15,11 @@ from rosbags.typesys import Stores, get_typestore
 from zenoh_loopback import connected, listening, loopback_endpoint, wait_for
 
 from sli.drivers.base import Odometry, Scan, Tracks
+from sli.drivers.ros2_types import typestore
 from sli.runtime.laser import LaserSettings
 from sli.runtime.ros2 import rmw_zenoh
 from sli.runtime.ros2.bridge import Ros2Bridge
 from sli.runtime.ros2.options import Ros2Options
-from sli.runtime.ros2.types import typestore
 
 # The design document's example: std_msgs/String's key chunks on topic `chatter`, domain 0.
 CHATTER_KEY = (

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sli.runtime.ros2 import messages as m
-from sli.runtime.ros2 import types as t
+from sli.drivers import ros2_messages as msgs
+from sli.drivers import ros2_types as t
+from sli.runtime.ros2 import inputs as m
 
 YAW_1 = (0.0, 0.0, math.sin(0.5), math.cos(0.5))
 
@@ -18,7 +19,7 @@ YAW_1 = (0.0, 0.0, math.sin(0.5), math.cos(0.5))
 def goal_bytes(x=1.0, y=2.0, q=YAW_1, frame="odom") -> bytes:
     msg = t.message(
         t.POSE_STAMPED,
-        header=m.header(1_800_000_000 * 10**9, frame),
+        header=msgs.header(1_800_000_000 * 10**9, frame),
         pose=t.message(
             "geometry_msgs/msg/Pose",
             position=t.message("geometry_msgs/msg/Point", x=x, y=y, z=0.0),
@@ -38,7 +39,7 @@ def people_bytes(persons, frame="odom") -> bytes:
             reliability=0.9, tagnames=[], tags=[],
         )  # fmt: skip
 
-    msg = t.message(t.PEOPLE, header=m.header(0, frame), people=[person(*x) for x in persons])
+    msg = t.message(t.PEOPLE, header=msgs.header(0, frame), people=[person(*x) for x in persons])
     return t.serialize(msg, t.PEOPLE)
 
 
