@@ -83,8 +83,15 @@ class RecordingWriter:
         flush_interval_s: float = FLUSH_INTERVAL_S,
         fsync: bool = True,
         overwrite: bool = False,
+        profile: str = "",
+        laser_frame: str = "laser",
     ) -> None:
+        """`profile="ros2"`: format 2 (`recording_ros2`): readings in CDR, epoch log times."""
         self.path = Path(path)
+        self.profile = profile
+        self.laser_frame = laser_frame
+        # host clock -> UNIX epoch, for the log times of format 2 (format 1 keeps host time)
+        self.epoch_offset_ns = time.time_ns() - time.monotonic_ns() if profile else 0
         try:
             self._file: IO[bytes] = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115
         except FileExistsError:
@@ -112,14 +119,14 @@ class RecordingWriter:
         self.messages = 0
         self.bytes = 0
         info = {
-            "format_version": FORMAT_VERSION,
+            "format_version": "2" if profile else FORMAT_VERSION,
             "started_monotonic_ns": str(time.monotonic_ns()),
             "started_unix_ns": str(time.time_ns()),
             "host": socket.gethostname(),
             **(metadata or {}),
         }
         try:
-            self._mcap.start(profile="", library="sli.drivers.recording")
+            self._mcap.start(profile=profile, library="sli.drivers.recording")
             self._mcap.add_metadata(METADATA_NAME, info)
             self.flush()
         except OSError as e:
@@ -141,28 +148,47 @@ class RecordingWriter:
         """One message; the channel is made on the first message of `topic`."""
         if log_time_ns < 0:
             raise ValueError(f"log time {log_time_ns} ns is before the epoch")
+        if self.profile and encoding != "cdr":  # format 2: every channel CDR, for ros2 bag
+            from sli.drivers import recording_ros2
+
+            meta = {**(channel_metadata or {}), "encoding": encoding, "schema": schema or ""}
+            data, schema = recording_ros2.wrap(encoding, data)
+            encoding, channel_metadata = "cdr", meta
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._register(topic, encoding, schema, channel_metadata or {})
         seq = self._sequence[channel] = self._sequence[channel] + 1
-        self._mcap.add_message(channel, log_time_ns, data, log_time_ns, seq)
+        # publish_time keeps the host stamp where the log time is on the epoch (format 2)
+        self._mcap.add_message(channel, log_time_ns + self.epoch_offset_ns, data, log_time_ns, seq)
         self.messages += 1
         self.bytes += len(data)
         self._unflushed = True
+
+    def write_ros2(self, topic: str, log_time_ns: int, msg: Any) -> None:
+        """A ROS 2 message (a rosbags object) in CDR, with its `ros2msg` schema."""
+        from sli.drivers import recording_ros2
+
+        self.write(topic, log_time_ns, recording_ros2.encode(msg), encoding="cdr",
+                   schema=msg.__msgtype__)  # fmt: skip
 
     def _register(self, topic: str, encoding: str, schema: str | None, meta: dict[str, str]) -> int:
         schema_id = 0
         if schema is not None:
             schema_id = self._schemas.get(schema, 0)
             if not schema_id:
-                schema_id = self._mcap.register_schema(
-                    schema, JSON_SCHEMA_ENCODING, schema_bytes(schema)
-                )
+                schema_id = self._register_schema(schema, encoding)
                 self._schemas[schema] = schema_id
         channel = self._mcap.register_channel(topic, encoding, schema_id, meta)
         self._channels[topic] = channel
         self._sequence[channel] = 0
         return channel
+
+    def _register_schema(self, name: str, encoding: str) -> int:
+        if encoding == "cdr":
+            from sli.drivers import recording_ros2
+
+            return self._mcap.register_schema(name, "ros2msg", recording_ros2.schema(name))
+        return self._mcap.register_schema(name, JSON_SCHEMA_ENCODING, schema_bytes(name))
 
     def write_raw(
         self, device: str, direction: str, stamp_ns: int, data: bytes, protocol: str
@@ -180,11 +206,28 @@ class RecordingWriter:
         self, scan: Scan, *, log_time_ns: int | None = None, topic: str = TOPIC_SCAN
     ) -> None:
         stamp = scan.stamp_ns if log_time_ns is None else log_time_ns
+        if self.profile:
+            from sli.drivers import recording_ros2
+
+            epoch = scan.stamp_ns + self.epoch_offset_ns
+            self.write_ros2(
+                topic, stamp, recording_ros2.scan_message(scan, epoch, self.laser_frame)
+            )
+            return
         self.write(topic, stamp, dumps(scan_json(scan)), schema="foxglove.LaserScan")
 
     def write_odometry(self, odom: Odometry, *, log_time_ns: int | None = None) -> None:
         """`/odom` (the reading) and `/tf` (odom -> base_link, for Foxglove's 3D panel)."""
         stamp = odom.stamp_ns if log_time_ns is None else log_time_ns
+        if self.profile:
+            from sli.drivers import recording_ros2
+
+            odom_msg, tf = recording_ros2.odometry_messages(
+                odom, odom.stamp_ns + self.epoch_offset_ns
+            )
+            self.write_ros2(TOPIC_ODOM, stamp, odom_msg)
+            self.write_ros2(TOPIC_TF, stamp, tf)
+            return
         self.write(TOPIC_ODOM, stamp, dumps(odometry_json(odom)), schema="sli.Odometry")
         self.write(TOPIC_TF, stamp, dumps(transform_json(odom)), schema="foxglove.FrameTransform")
 
@@ -264,6 +307,8 @@ class Recorder:
         fsync: bool = True,
         overwrite: bool = False,
         max_queued_bytes: int = MAX_QUEUED_BYTES,
+        profile: str = "",
+        laser_frame: str = "laser",
     ) -> None:
         self.path = Path(path)
         self._writer = RecordingWriter(
@@ -273,7 +318,10 @@ class Recorder:
             flush_interval_s=flush_interval_s,
             fsync=fsync,
             overwrite=overwrite,
+            profile=profile,
+            laser_frame=laser_frame,
         )
+        self.profile = profile
         self._max_queued = max_queued_bytes
         self._queue: deque[tuple[int, Callable[[RecordingWriter], None]]] = deque()
         self._lock = threading.Lock()
@@ -324,6 +372,14 @@ class Recorder:
         data = dumps(obj)
         name = schema or _default_schema(topic)
         self._submit(len(data), lambda w: w.write(topic, stamp_ns, data, schema=name))
+
+    def epoch_ns(self, stamp_ns: int) -> int:
+        """A host stamp on the file's log-time clock (the epoch in format 2)."""
+        return stamp_ns + self._writer.epoch_offset_ns
+
+    def write_ros2(self, topic: str, stamp_ns: int, msg: Any, size: int = 200) -> None:
+        """A ROS 2 message (format 2), serialised on the writer thread: `msg` must not change."""
+        self._submit(size, lambda w: w.write_ros2(topic, stamp_ns, msg))
 
     def write_scan(self, scan: Scan, *, log_time_ns: int | None = None) -> None:
         self._submit(8 * len(scan.ranges), lambda w: w.write_scan(scan, log_time_ns=log_time_ns))

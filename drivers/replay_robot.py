@@ -11,7 +11,8 @@ Contract:
   driver's odometry and safety inputs; SCIP replies → scans with the geometry of the recorded PP
   reply and the clock of the recorded time sync. A device without raw bytes in the recording
   (an imported log, a simulator run) is replayed from its decoded messages (`/scan`, `/odom`,
-  `/safety`); a scan's `no_return` nulls come back as +inf, its other nulls as NaN.
+  `/safety`): JSON in format 1, where a scan's `no_return` nulls come back as +inf and its other
+  nulls as NaN; ROS 2 CDR in format 2 (`recording_ros2`), where +inf and NaN are kept as such.
 - Readings are stamped on the caller's clock (recorded stamp mapped like the log time), so the
   loop's staleness checks see the recorded ages.
 - `set_velocity` and `beep` are kept in `commands` / `beeps` (for tests and reports), never
@@ -29,6 +30,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+from sli.drivers import recording_ros2
 from sli.drivers.base import DeviceStatus, Odometry, Robot, RobotError, SafetyInputs, Scan, Tracks
 from sli.drivers.recording_format import (
     RAW_ENCODING,
@@ -49,6 +51,13 @@ _DECODERS = {
     TOPIC_SCAN: scan_from_json,
     TOPIC_ODOM: odometry_from_json,
     TOPIC_SAFETY: safety_from_json,
+}
+
+
+# format 2 (recording_ros2): (topic, ROS 2 type) -> reading
+_CDR_DECODERS = {
+    (TOPIC_SCAN, "sensor_msgs/msg/LaserScan"): recording_ros2.scan_from_message,
+    (TOPIC_ODOM, "nav_msgs/msg/Odometry"): recording_ros2.odometry_from_message,
 }
 
 
@@ -136,18 +145,40 @@ class ReplayRobot(Robot):
 
     def _deliver(self, msg: RecordedMessage) -> None:
         ch = msg.channel
-        if ch.encoding == RAW_ENCODING:
+        data, encoding = msg.data, ch.encoding
+        if encoding == "cdr":  # format 2 (recording_ros2)
+            if "encoding" not in ch.metadata:
+                self._deliver_cdr(msg)
+                return
+            try:
+                data, encoding = recording_ros2.unwrap(data, ch.schema), ch.metadata["encoding"]
+            except ValueError:
+                self.unreadable += 1
+                return
+        if encoding == RAW_ENCODING:
             device = self._device(ch.metadata)
             if device is not None:
-                device.feed(ch.metadata.get("direction", ""), msg.log_time_ns, msg.data)
+                device.feed(ch.metadata.get("direction", ""), msg.log_time_ns, data)
             return
         decode = _DECODERS.get(ch.topic)
         if decode is None:
             return  # telemetry and other topics are for viewing, not for the robot
         try:
-            self._decoded[ch.topic] = decode(json.loads(msg.data))
+            self._decoded[ch.topic] = decode(json.loads(data))
         except (ValueError, KeyError, TypeError):
             self.unreadable += 1
+
+    def _deliver_cdr(self, msg: RecordedMessage) -> None:
+        topic, typename = msg.channel.topic, msg.channel.schema
+        decode = _CDR_DECODERS.get((topic, typename))
+        if decode is None:
+            return
+        try:
+            reading = decode(recording_ros2.decode(msg.data, typename))
+        except Exception:  # rosbags raises what its parser hits on a damaged message
+            self.unreadable += 1
+            return
+        self._decoded[topic] = reading
 
     def _device(self, meta: dict[str, str]) -> KobukiReplay | HokuyoReplay | None:
         protocol, name = meta.get("protocol", ""), meta.get("device", "")

@@ -47,7 +47,7 @@ def _yaw_quaternion(yaw: float) -> Any:
     )
 
 
-def _pose(x: float, y: float, yaw: float) -> Any:
+def pose(x: float, y: float, yaw: float) -> Any:
     return t.message(
         "geometry_msgs/msg/Pose", position=_point(x, y), orientation=_yaw_quaternion(yaw)
     )
@@ -85,7 +85,7 @@ def odometry(odom: Odometry, epoch_ns: int) -> Any:
         child_frame_id=FOOTPRINT_FRAME,
         pose=t.message(
             "geometry_msgs/msg/PoseWithCovariance",
-            pose=_pose(odom.x, odom.y, odom.yaw),
+            pose=pose(odom.x, odom.y, odom.yaw),
             covariance=covariance,
         ),
         twist=t.message(
@@ -107,18 +107,21 @@ def _transform(epoch_ns: int, parent: str, child: str, x: float, y: float, yaw: 
     )
 
 
-def transforms(
-    odom: Odometry, epoch_ns: int, laser_frame: str, mount: tuple[float, float, float]
-) -> Any:
-    """odom → base_footprint → base_link → laser, one TFMessage."""
-    return t.message(
-        t.TF_MESSAGE,
-        transforms=[
-            _transform(epoch_ns, ODOM_FRAME, FOOTPRINT_FRAME, odom.x, odom.y, odom.yaw),
-            _transform(epoch_ns, FOOTPRINT_FRAME, BASE_FRAME, 0.0, 0.0, 0.0),
-            _transform(epoch_ns, BASE_FRAME, laser_frame, *mount),
-        ],
-    )
+def odometry_transforms(odom: Odometry, epoch_ns: int) -> list[Any]:
+    """odom → base_footprint → base_link."""
+    return [
+        _transform(epoch_ns, ODOM_FRAME, FOOTPRINT_FRAME, odom.x, odom.y, odom.yaw),
+        _transform(epoch_ns, FOOTPRINT_FRAME, BASE_FRAME, 0.0, 0.0, 0.0),
+    ]
+
+
+def mount_transform(epoch_ns: int, laser_frame: str, mount: tuple[float, float, float]) -> Any:
+    """base_link → laser, from the mount pose."""
+    return _transform(epoch_ns, BASE_FRAME, laser_frame, *mount)
+
+
+def tf_message(transforms: list[Any]) -> Any:
+    return t.message(t.TF_MESSAGE, transforms=transforms)
 
 
 def twist(v: float, omega: float) -> Any:
@@ -152,7 +155,7 @@ def _marker(epoch_ns: int, marker_id: int, kind: int, action: int, **fields: Any
     marker_class = t.typestore().types["visualization_msgs/msg/Marker"]
     if not _MARKER_DEFAULTS:
         _MARKER_DEFAULTS.update(
-            pose=_pose(0.0, 0.0, 0.0),
+            pose=pose(0.0, 0.0, 0.0),
             scale=_vector(),
             color=t.message("std_msgs/msg/ColorRGBA", r=0.0, g=0.0, b=0.0, a=0.0),
             lifetime=t.message("builtin_interfaces/msg/Duration", sec=0, nanosec=0),
@@ -198,7 +201,7 @@ def people_markers(tracks: Tracks, epoch_ns: int, radius: float) -> Any:
                 int(track_id) & 0x7FFFFFFF,
                 marker.CYLINDER,
                 marker.ADD,
-                pose=_pose(float(position[0]), float(position[1]), 0.0),
+                pose=pose(float(position[0]), float(position[1]), 0.0),
                 scale=_vector(2 * radius, 2 * radius, 1.7),
                 color=color,
             )
@@ -222,7 +225,7 @@ def occupancy_grid(sensor_map: np.ndarray, resolution: float, epoch_ns: int) -> 
         resolution=float(resolution),
         width=size,
         height=size,
-        origin=_pose(-half, -half, 0.0),
+        origin=pose(-half, -half, 0.0),
     )
     return t.message(
         t.OCCUPANCY_GRID,

@@ -427,7 +427,7 @@ def _run(args: argparse.Namespace) -> int:
             ros2 = stack.enter_context(_open_ros2(args, session, clock, policy, config))
         recorder = None
         if args.record is not None:
-            recorder = stack.enter_context(_open_recorder(args, policy))
+            recorder = stack.enter_context(_open_recorder(args, policy, config))
         robot = make_robot(args, recorder)
         robot.start()
         stack.callback(robot.close)  # closes before the recorder: the last device bytes get in
@@ -441,7 +441,11 @@ def _run(args: argparse.Namespace) -> int:
             goal=goal,
             telemetry=telemetry,
             notifier=notifier,
-            recorder=None if recorder is None else RunRecorder(recorder),
+            recorder=None
+            if recorder is None
+            else RunRecorder(
+                recorder, laser=config.laser, pedestrian_radius=policy.spec.pedestrian_radius
+            ),
             ros2=ros2,
         )
         loops.append(loop)
@@ -486,13 +490,15 @@ def _open_ros2(args, session, clock, policy: Policy, config: LoopConfig) -> Any:
         raise UsageError(str(exc)) from None
 
 
-def _open_recorder(args: argparse.Namespace, policy: Policy) -> Recorder:
+def _open_recorder(args: argparse.Namespace, policy: Policy, config: LoopConfig) -> Recorder:
     metadata = {
         "command": " ".join(sys.argv),
         "robot": args.robot,
         "model_sha256": policy.metadata.get("file_sha256", ""),
     }
-    return Recorder(args.record, metadata=metadata)
+    return Recorder(
+        args.record, metadata=metadata, profile="ros2", laser_frame=config.laser.frame_id
+    )
 
 
 def _stop(robot: Robot, notifier: SdNotifier, telemetry: Any, why: str) -> None:

@@ -261,7 +261,8 @@ class Loop:
             self.recorder.tick(
                 now, scan=scan, odometry=odom, safety=safety, devices=devices,
                 command=(cmd.v, cmd.omega), stopped=cmd.stopped, reasons=cmd.reasons,
-                beep=beep, beep_prob=self.beep_prob, goal=self.goal,
+                beep=beep, beep_prob=self.beep_prob, goal=self.goal, tracks=tracks,
+                sensor_map=obs.sensor_map, resolution=self.policy.spec.resolution,
             )  # fmt: skip
         if self.episodes is not None:
             self._check_episode(now)

@@ -128,7 +128,11 @@ class Ros2Bridge:
         self._last_odom_ns = odom.stamp_ns
         epoch, laser = self.epoch_ns(odom.stamp_ns), self.options.laser
         self._put(self._publishers["odom"], m.odometry(odom, epoch))
-        self._put(self._publishers["tf"], m.transforms(odom, epoch, laser.frame_id, laser.mount))
+        chain = [
+            *m.odometry_transforms(odom, epoch),
+            m.mount_transform(epoch, laser.frame_id, laser.mount),
+        ]
+        self._put(self._publishers["tf"], m.tf_message(chain))
 
     def _due(self, name: str, now_ns: int, also: str = "") -> bool:
         """`name`'s rate admits a message and someone listens to it (or to `also`, which goes

@@ -28,7 +28,7 @@ def test_record_then_replay_the_recording(tmp_path):
     assert summary.finished and not summary.truncated
     topics = summary.topics
     assert topics["/sli/state"].messages >= 3 * 30 - 2  # decimated to 30 Hz
-    assert any(t.schema == "foxglove.LaserScan" and t.messages > 50 for t in topics.values())
+    assert topics["/scan"].schema == "sensor_msgs/msg/LaserScan" and topics["/scan"].messages > 50
     events = [t for name, t in topics.items() if name == "/sli/events"]
     assert events and events[0].messages >= 1  # episode_started at least
 

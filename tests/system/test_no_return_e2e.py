@@ -2,24 +2,24 @@
 
 The digital twin's UTM-30LX emulator sends the simulated robot's +inf beams as code 1 ("no
 object in the range"), the real driver reads it as +inf, `sli-runtime --robot kobuki
---record` writes the loop's scans with their `no_return` list, and replaying that recording
+--record` writes the loop's scans as ROS 2 LaserScans with +inf kept, and replaying that recording
 (its raw bytes through the codec) gives the same +inf beams again.
 """
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from rosbags.typesys import Stores, get_typestore
 
 from sli.drivers.emulated import DigitalTwin
 from sli.drivers.hokuyo.device import HokuyoDevice
-from sli.drivers.recording_format import scan_from_json
 from sli.drivers.recording_reader import RecordingReader
+from sli.drivers.recording_ros2 import scan_from_message
 from sli.drivers.replay_robot import ReplayRobot
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
@@ -78,13 +78,21 @@ def test_the_runtime_records_and_replays_inf_where_the_simulator_had_it(tmp_path
         assert result.returncode == 0, result.stderr
         assert np.allclose(twin.pose(), 0.0, atol=1e-6)  # it did not move
 
-    # what the loop handed its observation builder, as the recorder wrote it
+    # what the loop handed its observation builder, as the recorder wrote it (ROS 2 CDR,
+    # read back with rosbags' own Jazzy store)
+    store = get_typestore(Stores.ROS2_JAZZY)
     with RecordingReader(recording) as reader:
-        messages = [json.loads(m.data) for m in reader.messages() if m.channel.topic == "/scan"]
+        messages = [
+            store.deserialize_cdr(m.data, "sensor_msgs/msg/LaserScan")
+            for m in reader.messages()
+            if m.channel.topic == "/scan"
+        ]
     assert len(messages) > 20
     for msg in messages:
-        assert msg["no_return"] == np.flatnonzero(np.isposinf(expected)).tolist()
-        _assert_as_simulated(scan_from_json(msg).ranges, expected)
+        assert np.flatnonzero(np.isposinf(msg.ranges)).tolist() == (
+            np.flatnonzero(np.isposinf(expected)).tolist()
+        )
+        _assert_as_simulated(scan_from_message(msg).ranges, expected)
 
     # replay: the recorded SCIP bytes through the codec again
     robot = ReplayRobot(recording)
