@@ -1,6 +1,7 @@
-"""Import public laser logs into replay files: ROS 1 bags and CARMEN logs.
+"""Import public laser logs into replay files: ROS 1 and ROS 2 bags and CARMEN logs.
 
-- ROS 1 bag (`rosbags`): every `sensor_msgs/LaserScan` of one topic → `/scan`; +inf stays
+- ROS 1 bag, ROS 2 bag (a rosbag2 folder, or one of its `.mcap` / `.db3` files) (`rosbags`):
+  every `sensor_msgs/LaserScan` of one topic → `/scan`; +inf stays
   "no return" (REP 117), other non-finite ranges and those outside [range_min, range_max]
   become invalid (NaN). Log time = the bag's
   receive time, stamp = the header's acquisition time.
@@ -85,25 +86,31 @@ def _write_atomically(
     return report
 
 
-# ------------------------------------------------------------------------------ ROS 1 bags
+# ------------------------------------------------------------------------------ ROS bags
 
 
 def import_ros_bag(
     bag: str | os.PathLike[str], output: str | os.PathLike[str], topic: str | None = None
 ) -> ImportReport:
-    """Import the LaserScan topic `topic` (default: the bag's only LaserScan topic)."""
+    """Import the LaserScan topic `topic` (default: the bag's only LaserScan topic) of a ROS 1
+    bag or a ROS 2 bag (its folder, or its one storage file)."""
     from rosbags.highlevel import AnyReader
     from rosbags.interfaces import Connection
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(bag)
-    if not path.is_file():
+    if not path.exists():
         raise ImportFailed(f"{path}: no such file")
+    # rosbags' own rule: a `.bag` file is ROS 1, anything else a rosbag2 folder or storage file
+    ros2 = path.suffix != ".bag"
+    kind = "ROS 2" if ros2 else "ROS 1"
+    # the store for bags that do not carry their message definitions
+    store = get_typestore(Stores.ROS2_JAZZY if ros2 else Stores.ROS1_NOETIC)
     try:
-        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC))
+        reader = AnyReader([path], default_typestore=store)
         reader.open()
     except Exception as e:  # rosbags raises its own errors, and struct/OS errors, on bad files
-        raise ImportFailed(f"{path} is not a readable ROS 1 bag: {_reason(e)}") from None
+        raise ImportFailed(f"{path} is not a readable {kind} bag: {_reason(e)}") from None
     try:
         scans = [c for c in reader.connections if c.msgtype in LASER_SCAN_TYPES]
         topics = sorted({c.topic for c in scans})
@@ -133,7 +140,7 @@ def import_ros_bag(
             if report.scans == 0:
                 raise ImportFailed(f"{path}: topic {topic} holds no messages")
 
-        return _write_atomically(output, f"ROS 1 bag {path.name} {topic}", fill)
+        return _write_atomically(output, f"{kind} bag {path.name} {topic}", fill)
     finally:
         reader.close()
 

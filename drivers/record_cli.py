@@ -74,8 +74,11 @@ def _record_parser() -> argparse.ArgumentParser:
 def _subcommand_parser(name: str) -> argparse.ArgumentParser:
     p = OneLineParser(prog=f"{PROG} {name}")
     if name == "import-bag":
-        p.description = "Import the sensor_msgs/LaserScan messages of a ROS 1 bag."
-        p.add_argument("input", type=Path, metavar="IN.bag")
+        p.description = (
+            "Import the sensor_msgs/LaserScan messages of a ROS 1 bag or a ROS 2 bag (its "
+            "folder, or its .mcap / .db3 file)."
+        )
+        p.add_argument("input", type=Path, metavar="IN.bag|ROS2_BAG")
         p.add_argument("output", type=Path, metavar="OUT.mcap")
         p.add_argument("--topic", help="the LaserScan topic (default: the bag's only one)")
     elif name == "import-carmen":
