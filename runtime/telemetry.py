@@ -133,7 +133,9 @@ class _Topic:
         self.key = key
         self.limiter = RateLimiter(hz)
         self.publisher = session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.DROP
+            key,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=zenoh.CongestionControl.DROP,
         )
         self.seq = itertools.count()
         self.matched = False
@@ -412,7 +414,10 @@ class Telemetry:
         try:
             runtime = None if self._status is None else plain_json(self._status())
         except Exception as err:  # the provider is the loop's; report, don't kill the thread
-            query.reply_err(f"status provider failed: {type(err).__name__}: {err}")
+            query.reply_err(
+                f"status provider failed: {type(err).__name__}: {err}",
+                encoding=zenoh.Encoding.TEXT_PLAIN,
+            )
             return
         active, reason = self._estop_active, self._estop_reason
         reply = {
@@ -430,7 +435,11 @@ class Telemetry:
             "last_stats": self._last_stats,
             "runtime": runtime,
         }
-        query.reply(topic_key(self.robot_id, "status"), dumps_compact(reply))
+        query.reply(
+            topic_key(self.robot_id, "status"),
+            dumps_compact(reply),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+        )
 
     # ---- shutdown -------------------------------------------------------------------------
 

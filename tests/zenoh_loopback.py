@@ -70,14 +70,17 @@ def handled(session: zenoh.Session, robot_id: str) -> bool:
 
 
 class Collector:
-    """A subscriber callback that keeps decoded JSON messages (and their samples' QoS)."""
+    """A subscriber callback that keeps decoded JSON messages (and their samples' QoS and
+    declared encoding)."""
 
     def __init__(self) -> None:
         self.messages: list[dict] = []
         self.congestion: list[zenoh.CongestionControl] = []
+        self.encodings: list[str] = []
 
     def __call__(self, sample: zenoh.Sample) -> None:
         self.congestion.append(sample.congestion_control)
+        self.encodings.append(str(sample.encoding))
         self.messages.append(json.loads(sample.payload.to_bytes()))
 
     def kinds(self) -> list[str]:

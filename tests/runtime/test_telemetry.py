@@ -114,6 +114,7 @@ def test_state_schema(link):
         assert tel.publish_state(now, **state_kwargs(now))
         assert wait_for(lambda: states.messages)
     state = states.messages[0]
+    assert states.encodings == ["application/json"]
     assert state["schema"] == "sli.state/1"
     assert state["robot"] == ROBOT
     assert state["stamp_ns"] == now == state["odom_stamp_ns"]
@@ -273,6 +274,7 @@ def _status(session: zenoh.Session) -> dict:
     replies = list(session.get(f"sli/{ROBOT}/status", timeout=3.0))
     assert len(replies) == 1
     assert replies[0].ok is not None, replies[0].err.payload.to_string()
+    assert str(replies[0].ok.encoding) == "application/json"
     return json.loads(replies[0].ok.payload.to_bytes())
 
 
@@ -301,6 +303,7 @@ def test_status_provider_failure_becomes_an_error_reply(link):
         replies = list(operator.get(f"sli/{ROBOT}/status", timeout=3.0))
     assert len(replies) == 1 and replies[0].err is not None
     assert "model not loaded" in replies[0].err.payload.to_string()
+    assert str(replies[0].err.encoding) == "text/plain"
 
 
 # ---- inputs ---------------------------------------------------------------------------------
