@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import importlib.metadata
 import re
 import subprocess
 import sys
@@ -52,3 +54,37 @@ def test_the_robot_install_pulls_neither_torch_nor_ray():
     (ray,) = extras["cluster"]
     assert re.fullmatch(r"ray==[\d.]+", ray)  # pinned: every node of a cluster needs the same
     assert "sli-runtime[cluster]" in extras["dev"]  # the tests run a real Ray cluster
+
+
+# The folders of the robot install: what `pip install .` (no extras) must be able to run.
+ROBOT_FOLDERS = ("runtime", "drivers", "sim")
+
+
+def _imported_modules(folder: str) -> set[str]:
+    """Top-level names of every module imported anywhere in `folder`, inside functions too."""
+    names = set()
+    for source in (ROOT / folder).rglob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text(), str(source))):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names
+
+
+def _normalized(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def test_every_third_party_import_of_the_robot_install_is_a_core_dependency():
+    """sli-record import-bag on a robot needs rosbags: a module that only an extra provides
+    would fail there with a traceback."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    core = {_normalized(re.split(r"[<>=!~ ;\[]", req, maxsplit=1)[0])
+            for req in project["dependencies"]}  # fmt: skip
+    providers = importlib.metadata.packages_distributions()
+    for folder in ROBOT_FOLDERS:
+        third_party = _imported_modules(folder) - set(sys.stdlib_module_names) - {"sli"}
+        for module in sorted(third_party):
+            distributions = {_normalized(d) for d in providers.get(module, [module])}
+            assert distributions & core, f"{folder}/ imports {module}, not a core dependency"
