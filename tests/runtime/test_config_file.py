@@ -9,11 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from locations import ROOT
 from mcap.reader import make_reader
 
 from sli.runtime import cli, config
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def write(tmp_path: Path, text: str) -> Path:
