@@ -1,12 +1,13 @@
 """`sli-record`: record the robot's devices alone, import public logs, inspect recordings.
 
     sli-record [--kobuki-port PATH] [--hokuyo-port PATH] [--devices LIST] [--duration S] OUT.mcap
-    sli-record import-bag IN.bag OUT.mcap [--topic /scan]
+    sli-record import-bag IN.bag|ROS2_BAG OUT.mcap [--topic /scan]
     sli-record import-carmen IN.log[.gz] OUT.mcap
     sli-record info FILE.mcap
 
 Recording runs the real drivers (nothing drives the base: it is held at zero) with their raw
-taps on a Recorder, and writes their readings as they change; SIGINT/SIGTERM (or --duration)
+taps on a Recorder in format 2 (the ROS 2 profile: `ros2 bag` and Foxglove read it, log times on
+the UNIX epoch), and writes their readings as they change; SIGINT/SIGTERM (or --duration)
 finish the file. Exit codes: 0 done, 2 bad arguments or input (one line on stderr, no output
 file left behind), 1 the recording failed while running (what was flushed stays readable).
 """
@@ -21,6 +22,7 @@ import threading
 import time
 from pathlib import Path
 
+from sli.drivers import recording_ros2
 from sli.drivers.recording import ReadingsRecorder, Recorder
 from sli.drivers.recording_format import RecordingError
 from sli.options.numbers import MAX_DURATION_S, real
@@ -131,7 +133,7 @@ def _record(args: argparse.Namespace) -> int:
     if "hokuyo" in devices:
         meta["hokuyo_port"] = args.hokuyo_port
     try:
-        recorder = Recorder(args.output, metadata=meta)
+        recorder = Recorder(args.output, metadata=meta, profile=recording_ros2.PROFILE)
     except RecordingError as e:
         raise UsageError(str(e)) from None
     session = DeviceSession(

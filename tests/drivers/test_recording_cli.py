@@ -16,6 +16,7 @@ from sli.drivers.recording_reader import summarize
 from sli.drivers.replay_robot import ReplayRobot
 
 RECORD = (sys.executable, "-m", "sli.drivers.record_cli")
+Y2020_NS = 1_577_836_800 * 10**9
 
 
 def wait_for_bytes(path: Path, size: int, timeout_s: float = 10.0) -> None:
@@ -65,11 +66,15 @@ def test_sigterm_finishes_the_file(devices, tmp_path: Path) -> None:
     summary = summarize(out)
     assert summary.finished and not summary.truncated
     assert summary.metadata["sli.recording"]["source"] == "sli-record"
+    assert summary.metadata["sli.recording"]["format_version"] == "2"  # the ROS 2 profile
+    assert summary.start_ns > Y2020_NS  # log times on the UNIX epoch
     topics = summary.topics
     for topic in ("/kobuki/raw/rx", "/kobuki/raw/tx", "/hokuyo/raw/rx", "/hokuyo/raw/tx"):
-        assert topics[topic].encoding == "application/octet-stream"
-    assert topics["/scan"].schema == "foxglove.LaserScan"
-    assert topics["/tf"].schema == "foxglove.FrameTransform"
+        assert (topics[topic].encoding, topics[topic].schema) == (
+            "cdr", "std_msgs/msg/UInt8MultiArray"
+        )  # fmt: skip
+    assert topics["/scan"].schema == "sensor_msgs/msg/LaserScan"
+    assert topics["/tf"].schema == "tf2_msgs/msg/TFMessage"
     assert topics["/odom"].messages >= 20 and topics["/scan"].messages >= 10
     assert replayed_scans(out) >= topics["/scan"].messages
     _, hokuyo = devices

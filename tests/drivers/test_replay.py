@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import astuple, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from locations import DATA
 
+from sli.drivers import recording_ros2
 from sli.drivers.base import Odometry, RobotError, Scan
 from sli.drivers.hokuyo.emulator import HokuyoEmulator
 from sli.drivers.kobuki.emulator import KobukiEmulator
@@ -56,21 +57,32 @@ def replay_all(path: Path, step_ns: int = 1_000_000) -> tuple[ReplayRobot, Repla
 
 
 def recorded_readings(path: Path) -> tuple[list[Scan], list[Odometry], bool]:
-    """What the live drivers published, as the recorder wrote it (decoded messages), and
-    whether the scans keep no-returns apart from invalid readings (the `no_return` field)."""
+    """What the live drivers published, as the recorder wrote it (decoded messages, format 1
+    JSON or format 2 CDR), and whether the scans keep no-returns apart from invalid readings
+    (format 2, or format 1's `no_return` field)."""
     scans, odometry, lossless = [], [], True
     with RecordingReader(path) as reader:
         for m in reader.messages():
-            if m.channel.topic == "/scan":
+            topic, cdr = m.channel.topic, m.channel.encoding == "cdr"
+            if topic == "/scan" and cdr:
+                scans.append(
+                    recording_ros2.scan_from_message(
+                        recording_ros2.decode(m.data, m.channel.schema)
+                    )
+                )
+            elif topic == "/scan":
                 msg = json.loads(m.data)
                 lossless = lossless and "no_return" in msg
                 scans.append(scan_from_json(msg))
-            elif m.channel.topic == "/odom":
+            elif topic == "/odom" and cdr:
+                msg = recording_ros2.decode(m.data, m.channel.schema)
+                odometry.append(recording_ros2.odometry_from_message(msg))
+            elif topic == "/odom":
                 odometry.append(odometry_from_json(json.loads(m.data)))
     return scans, odometry, lossless
 
 
-def assert_replay_matches_recording(path: Path) -> Replayed:
+def assert_replay_matches_recording(path: Path, exact_odometry: bool = True) -> Replayed:
     live_scans, live_odom, lossless = recorded_readings(path)
     robot, replayed = replay_all(path)
     robot.close()
@@ -88,12 +100,18 @@ def assert_replay_matches_recording(path: Path) -> Replayed:
         ok = np.isfinite(live.ranges)
         assert np.allclose(again.ranges[ok], live.ranges[ok], atol=1e-5)
         assert np.allclose(again.angles, live.angles, atol=1e-6)
-        assert (again.range_min, again.range_max) == (live.range_min, live.range_max)
+        # (format 2's LaserScan holds them as float32)
+        limits = (live.range_min, live.range_max)
+        assert (again.range_min, again.range_max) == pytest.approx(limits, rel=1e-7)
     # (the replay may hold more: a recorder polling the drivers can miss a reading, the raw
     # bytes have them all)
     by_stamp = {o.stamp_ns: o for o in replayed.odometry}
     for live in live_odom:  # same frames, same integer arithmetic: bit-identical odometry
-        assert by_stamp[live.stamp_ns] == live
+        again = by_stamp[live.stamp_ns]
+        if exact_odometry:
+            assert again == live
+        else:  # format 2 writes the yaw as a quaternion: back within a few ulps
+            assert astuple(again)[:5] == pytest.approx(astuple(live)[:5], rel=1e-12, abs=1e-12)
     return replayed
 
 
@@ -117,11 +135,13 @@ def test_urg04lx_geometry_comes_from_its_recorded_pp_reply() -> None:
     assert replayed.odometry == []
 
 
-def test_live_round_trip_over_ptys(tmp_path: Path) -> None:
-    """Record the real drivers against both emulators, then replay: the same readings."""
+@pytest.mark.parametrize("profile", ["", "ros2"])
+def test_live_round_trip_over_ptys(tmp_path: Path, profile: str) -> None:
+    """Record the real drivers against both emulators, then replay: the same readings, in
+    format 1 and in format 2 (the ROS 2 profile)."""
     path = tmp_path / "live.mcap"
     with KobukiEmulator() as kobuki, HokuyoEmulator("UTM-30LX") as hokuyo:
-        recorder = Recorder(path)
+        recorder = Recorder(path, profile=profile)
         session = DeviceSession(recorder, kobuki.port, hokuyo.port)
         session.start(5.0)
         assert session.kobuki is not None
@@ -132,7 +152,7 @@ def test_live_round_trip_over_ptys(tmp_path: Path) -> None:
             time.sleep(POLL_S)
         session.close()
         recorder.close()
-    replayed = assert_replay_matches_recording(path)
+    replayed = assert_replay_matches_recording(path, exact_odometry=not profile)
     assert len(replayed.scans) >= 40
     assert replayed.odometry[-1].yaw < -0.1  # turned clockwise
     last = replayed.scans[-1]  # the room's doorway and glass pane, kept apart
