@@ -1,15 +1,14 @@
 """The runtime as a ROS 2 node over zenoh (`sli-runtime --ros2`, docs/ros2.md).
 
-Publishes `/scan`, `/odom`, `/tf`, `/cmd_vel` (as commanded), `/sli/people` and
-`/sli/people_markers` (the tracks the policy sees), `/sli/beep` and `/sli/sensor_map`;
-subscribes to `/goal_pose` (honoured only with `accept_goals`) and `/people` (tracks from an
-external tracker, used with `--pedestrians ros2`). Topics are relative, so a namespace moves
-them all but `/tf`.
+Publishes what `outputs` lists (`/scan`, `/odom`, `/tf`, `/cmd_vel` as commanded, the tracks,
+the beep, the sensor map); subscribes to `/goal_pose` (honoured only with `accept_goals`) and
+`/people` (tracks from an external tracker, used with `--pedestrians ros2`). Topics are
+relative, so a namespace moves them all but `/tf`.
 
-Like the telemetry, the loop-thread side never waits: rate limits come first, nothing is
-encoded for a topic nobody subscribes to, publishers DROP under congestion, and inputs arrive
-on zenoh's threads into a mailbox. A refused input becomes an event that the loop reports
-(`pop_events`), at most `INPUT_EVENTS_HZ` per input (`telemetry.EventBudget`).
+Like the telemetry, the loop-thread side never waits (`outputs.ReadingsPublisher`), publishers
+DROP under congestion, and inputs arrive on zenoh's threads into a mailbox. A refused input
+becomes an event that the loop reports (`pop_events`), at most `INPUT_EVENTS_HZ` per input
+(`telemetry.EventBudget`).
 """
 
 from __future__ import annotations
@@ -19,16 +18,15 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import zenoh
 
-from sli.drivers import ros2_messages as m
 from sli.drivers import ros2_types as t
-from sli.drivers.base import Odometry, Scan, Tracks
+from sli.drivers.base import Tracks
 from sli.runtime.ros2 import inputs
 from sli.runtime.ros2.options import Ros2Options
-from sli.runtime.ros2.rmw_zenoh import Node, NodeName, Publisher
-from sli.runtime.telemetry import INPUT_EVENTS_HZ, EventBudget, RateLimiter
+from sli.runtime.ros2.outputs import TOPICS, ReadingsPublisher
+from sli.runtime.ros2.rmw_zenoh import Node, NodeName
+from sli.runtime.telemetry import INPUT_EVENTS_HZ, EventBudget
 
 Goal = tuple[float, float, float]
 GOAL_TOPIC = "goal_pose"
@@ -46,103 +44,27 @@ class Ros2Bridge:
     ) -> None:
         self.options = options
         self._clock = clock
-        self._epoch_offset_ns = time.time_ns() - clock()
         self.node = Node(session, NodeName(options.domain_id, options.namespace, options.node_name))
         try:
-            self._publishers = {
-                "scan": self.node.publisher("scan", t.LASER_SCAN),
-                "odom": self.node.publisher("odom", t.ODOMETRY),
-                "tf": self.node.publisher("/tf", t.TF_MESSAGE),
-                "cmd_vel": self.node.publisher("cmd_vel", t.TWIST),
-                "people": self.node.publisher("sli/people", t.PEOPLE),
-                "markers": self.node.publisher("sli/people_markers", t.MARKER_ARRAY),
-                "beep": self.node.publisher("sli/beep", t.BOOL),
-                "map": self.node.publisher("sli/sensor_map", t.OCCUPANCY_GRID),
+            publishers = {
+                name: self.node.publisher(topic, typename)
+                for name, (topic, typename) in TOPICS.items()
             }
             self.node.subscription(GOAL_TOPIC, t.POSE_STAMPED, self._on_goal)
             self.node.subscription(PEOPLE_TOPIC, t.PEOPLE, self._on_people)
         except BaseException:
             self.node.close()
             raise
-        o = options
-        self._limits = {
-            "scan": RateLimiter(o.scan_hz),
-            "odom": RateLimiter(o.odom_hz),
-            "cmd_vel": RateLimiter(o.cmd_vel_hz),
-            "people": RateLimiter(o.people_hz),
-            "beep": RateLimiter(o.beep_idle_hz),
-            "map": RateLimiter(o.map_hz),
-        }
-        self._last_scan_ns: int | None = None
-        self._last_odom_ns: int | None = None
-        self._was_beeping = False
+        self.outputs = ReadingsPublisher(publishers, options.outputs, time.time_ns() - clock())
         # Mailbox: latest goal wins; tracks are one reference swap; events wait for the loop.
         self._goals: deque[Goal] = deque(maxlen=1)
         self._tracks: Tracks | None = None
         self._events: deque[tuple[str, dict[str, Any]]] = deque(maxlen=64)
         self._rejections = {name: EventBudget(INPUT_EVENTS_HZ, 1) for name in ("goal", "people")}
-        self.publish_errors = 0
 
-    def epoch_ns(self, stamp_ns: int) -> int:
-        return stamp_ns + self._epoch_offset_ns
-
-    # ---- publishing (loop thread) ---------------------------------------------------------
-
-    def publish(
-        self,
-        now_ns: int,
-        *,
-        scan: Scan | None,
-        odom: Odometry | None,
-        tracks: Tracks | None,
-        command: tuple[float, float],
-        beep: bool,
-        sensor_map: np.ndarray,
-        resolution: float,
-    ) -> None:
-        """Call every tick; each topic goes out at most at its rate and only when listened to."""
-        pubs, o = self._publishers, self.options
-        if scan is not None and scan.stamp_ns != self._last_scan_ns and self._due("scan", now_ns):
-            self._last_scan_ns = scan.stamp_ns
-            msg = m.laser_scan(scan, self.epoch_ns(scan.stamp_ns), o.laser.frame_id)
-            self._put(pubs["scan"], msg)
-        if odom is not None and odom.stamp_ns != self._last_odom_ns:
-            self._publish_odometry(now_ns, odom)
-        if self._due("cmd_vel", now_ns):
-            self._put(pubs["cmd_vel"], m.twist(*command))
-        if tracks is not None and self._due("people", now_ns, "markers"):
-            epoch = self.epoch_ns(tracks.stamp_ns)
-            self._put(pubs["people"], m.people(tracks, epoch))
-            self._put(pubs["markers"], m.people_markers(tracks, epoch, o.pedestrian_radius))
-        # Every beeping tick, the tick after, and at a low rate in between.
-        if pubs["beep"].matched and (beep or self._was_beeping or self._due("beep", now_ns)):
-            self._put(pubs["beep"], m.boolean(beep))
-        self._was_beeping = beep
-        if self._due("map", now_ns):
-            msg = m.occupancy_grid(sensor_map, resolution, self.epoch_ns(now_ns))
-            self._put(pubs["map"], msg)
-
-    def _publish_odometry(self, now_ns: int, odom: Odometry) -> None:
-        if not self._due("odom", now_ns, "tf"):
-            return
-        self._last_odom_ns = odom.stamp_ns
-        epoch, laser = self.epoch_ns(odom.stamp_ns), self.options.laser
-        self._put(self._publishers["odom"], m.odometry(odom, epoch))
-        chain = [
-            *m.odometry_transforms(odom, epoch),
-            m.mount_transform(epoch, laser.frame_id, laser.mount),
-        ]
-        self._put(self._publishers["tf"], m.tf_message(chain))
-
-    def _due(self, name: str, now_ns: int, also: str = "") -> bool:
-        """`name`'s rate admits a message and someone listens to it (or to `also`, which goes
-        out with it)."""
-        listened = self._publishers[name].matched or (also and self._publishers[also].matched)
-        return bool(listened) and self._limits[name].due(now_ns)
-
-    def _put(self, publisher: Publisher, msg: Any) -> None:
-        if not publisher.put(t.serialize(msg, publisher.typename)):
-            self.publish_errors += 1
+    def publish(self, now_ns: int, **readings: Any) -> None:
+        """The tick's readings, as `outputs.ReadingsPublisher.publish` takes them."""
+        self.outputs.publish(now_ns, **readings)
 
     # ---- mailbox (loop thread) ------------------------------------------------------------
 

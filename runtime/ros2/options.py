@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass, field
 
 from sli.runtime.laser import LaserSettings
+from sli.runtime.ros2.outputs import OutputSettings
 
 DEFAULT_NODE_NAME = "sli_runtime"
 
@@ -17,14 +18,7 @@ class Ros2Options:
     namespace: str = ""
     node_name: str = DEFAULT_NODE_NAME
     accept_goals: bool = False
-    laser: LaserSettings = field(default_factory=LaserSettings)
-    pedestrian_radius: float = 0.3  # the markers' size: the observation's disk
-    scan_hz: float = 40.0  # a UTM-30LX scans at 40 Hz: every scan
-    odom_hz: float = 30.0  # /odom and /tf
-    cmd_vel_hz: float = 30.0
-    people_hz: float = 10.0
-    beep_idle_hz: float = 2.0  # `false` this often; `true` on every beeping tick
-    map_hz: float = 2.0
+    outputs: OutputSettings = field(default_factory=OutputSettings)
 
 
 def add_ros2_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +54,5 @@ def options_from_args(
         namespace=args.ros_namespace,
         node_name=args.ros_node_name,
         accept_goals=args.accept_goals,
-        laser=laser,
-        pedestrian_radius=pedestrian_radius,
+        outputs=OutputSettings(laser=laser, pedestrian_radius=pedestrian_radius),
     )

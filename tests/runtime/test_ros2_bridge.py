@@ -20,6 +20,7 @@ from sli.runtime.laser import LaserSettings
 from sli.runtime.ros2 import rmw_zenoh
 from sli.runtime.ros2.bridge import Ros2Bridge
 from sli.runtime.ros2.options import Ros2Options
+from sli.runtime.ros2.outputs import OutputSettings
 
 # The design document's example: std_msgs/String's key chunks on topic `chatter`, domain 0.
 CHATTER_KEY = (
@@ -96,7 +97,9 @@ class Received:
 def bridge_and_peer():
     endpoint = loopback_endpoint()
     laser = LaserSettings(x=0.1, y=0.02, yaw=math.pi, frame_id="laser")
-    options = Ros2Options(domain_id=3, namespace="", accept_goals=True, laser=laser)
+    options = Ros2Options(
+        domain_id=3, namespace="", accept_goals=True, outputs=OutputSettings(laser=laser)
+    )
     with listening(endpoint) as robot, connected(endpoint) as peer:
         bridge = Ros2Bridge(robot, options)
         try:
@@ -158,7 +161,7 @@ def test_payloads_decode_with_rosbags(bridge_and_peer):
     try:
         topics = ("scan", "odom", "tf", "cmd_vel", "sli/people", "sli/people_markers", "sli/beep",
                   "sli/sensor_map")  # fmt: skip
-        assert wait_for(lambda: all(bridge._publishers[n].matched for n in bridge._publishers))
+        assert wait_for(lambda: all(sink.matched for sink in bridge.outputs.sinks.values()))
         start = time.monotonic_ns()
         for tick in range(3):
             now = start + tick * 100_000_000
@@ -234,7 +237,7 @@ def test_nothing_is_encoded_without_subscribers(bridge_and_peer):
     bridge, _peer = bridge_and_peer
     scan, odom, tracks, sensor_map = readings(time.monotonic_ns())
     calls = []
-    bridge._put = lambda publisher, msg: calls.append(publisher.key)  # type: ignore[method-assign]
+    bridge.outputs._put = lambda sink, msg: calls.append(sink.key)  # type: ignore[method-assign]
     bridge.publish(time.monotonic_ns(), scan=scan, odom=odom, tracks=tracks, command=(0, 0),
                    beep=True, sensor_map=sensor_map, resolution=0.125)  # fmt: skip
     assert calls == []
