@@ -51,6 +51,7 @@ from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 
 ROBOTS = ("sim", "kobuki", "replay")
 SHUTDOWN_LINGER_S = 0.2
+LOOPBACK = "127.0.0.1"  # where the live view listens unless told otherwise
 SCENARIOS = ("random", "circular", "replay")
 MAX_RATE_HZ = 1000.0
 MAX_EPISODES = 10**9
@@ -222,7 +223,27 @@ def build_parser() -> argparse.ArgumentParser:
     tele.add_argument("--no-telemetry", action="store_true", help="open no zenoh session")
     add_zenoh_arguments(p)
     add_ros2_arguments(p)
+    live = p.add_argument_group("Foxglove live view (docs/ros2.md; the `live` extra)")
+    live.add_argument(
+        "--foxglove", action="store_true", help="serve a live view to Foxglove (WebSocket)"
+    )
+    live.add_argument(
+        "--foxglove-host",
+        default=LOOPBACK,
+        metavar="ADDR",
+        help="address to listen on; another than loopback lets anyone who reaches it watch",
+    )
+    live.add_argument(
+        "--foxglove-port", type=_port, default=8765, metavar="PORT", help="WebSocket port"
+    )
     return p
+
+
+def _port(text: str) -> int:
+    port = int(text)
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port}: use 1..65535")
+    return port
 
 
 def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Robot:
@@ -425,6 +446,9 @@ def _run(args: argparse.Namespace) -> int:
             )
         if args.ros2:
             ros2 = stack.enter_context(_open_ros2(args, session, clock, policy, config))
+        live_view = None
+        if args.foxglove:
+            live_view = stack.enter_context(_open_live_view(args, clock, policy, config))
         recorder = None
         if args.record is not None:
             recorder = stack.enter_context(_open_recorder(args, policy, config))
@@ -447,6 +471,7 @@ def _run(args: argparse.Namespace) -> int:
                 recorder, laser=config.laser, pedestrian_radius=policy.spec.pedestrian_radius
             ),
             ros2=ros2,
+            live_view=live_view,
         )
         loops.append(loop)
         stops: list[str] = []
@@ -488,6 +513,28 @@ def _open_ros2(args, session, clock, policy: Policy, config: LoopConfig) -> Any:
         return Ros2Bridge(session, ros2, clock.now_ns)
     except (ValueError, Ros2NameError) as exc:
         raise UsageError(str(exc)) from None
+
+
+def _open_live_view(args, clock, policy: Policy, config: LoopConfig) -> Any:
+    """The Foxglove live view; foxglove-sdk (and rosbags) are imported only when it is asked
+    for."""
+    from sli.runtime.live_view import LiveView, LiveViewError
+    from sli.runtime.ros2.outputs import OutputSettings
+
+    settings = OutputSettings(laser=config.laser, pedestrian_radius=policy.spec.pedestrian_radius)
+    try:
+        view = LiveView(settings, args.foxglove_host, args.foxglove_port, clock.now_ns)
+    except LiveViewError as exc:
+        raise UsageError(str(exc)) from None
+    if args.foxglove_host != LOOPBACK:
+        print(
+            f"sli-runtime: warning: the Foxglove live view on {args.foxglove_host} has no access "
+            "control: whoever reaches it sees the robot's sensors",
+            file=sys.stderr,
+        )
+    if not args.quiet:
+        _print_status(f"Foxglove live view: {view.url}")
+    return view
 
 
 def _open_recorder(args: argparse.Namespace, policy: Policy, config: LoopConfig) -> Recorder:

@@ -112,6 +112,10 @@ KEYS: tuple[Key, ...] = (
     Key("ros2", "domain_id", "ros_domain_id", int, low=0, high=232),
     Key("ros2", "namespace", "ros_namespace", str),
     Key("ros2", "node_name", "ros_node_name", str),
+    # the Foxglove live view (docs/ros2.md)
+    Key("foxglove", "enabled", "foxglove", bool),
+    Key("foxglove", "host", "foxglove_host", str),
+    Key("foxglove", "port", "foxglove_port", int, low=1, high=65535),
 )
 CONFIG_ONLY = {key.dest: key.default for key in KEYS if key.default is not None}
 _BY_SECTION: dict[str, dict[str, Key]] = {}

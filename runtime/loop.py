@@ -52,10 +52,16 @@ class Telemetry(Protocol):
     def latest_tracks(self) -> Tracks | None: ...
 
 
-class Ros2(Protocol):
-    """What the loop uses of `sli.runtime.ros2.bridge.Ros2Bridge` (None: ROS 2 off)."""
+class Outputs(Protocol):
+    """Where the loop shows each tick's readings as ROS 2 messages: the ROS 2 bridge and the
+    Foxglove live view (`sli.runtime.ros2.outputs`)."""
 
     def publish(self, now_ns: int, **readings: Any) -> None: ...
+
+
+class Ros2(Outputs, Protocol):
+    """What the loop uses of `sli.runtime.ros2.bridge.Ros2Bridge` (None: ROS 2 off)."""
+
     def take_goal(self) -> tuple[float, float, float] | None: ...
     def latest_tracks(self) -> Tracks | None: ...
     def pop_events(self) -> list[tuple[str, dict[str, Any]]]: ...
@@ -122,9 +128,11 @@ class Loop:
         notifier: SdNotifier | None = None,
         recorder: RunRecorder | None = None,
         ros2: Ros2 | None = None,
+        live_view: Outputs | None = None,
     ) -> None:
         self.robot = robot
         self.ros2 = ros2
+        self._outputs = [o for o in (ros2, live_view) if o is not None]
         self.policy = policy
         self.supervisor = supervisor
         self.arbiter = arbiter
@@ -252,8 +260,8 @@ class Loop:
         t5 = perf()
 
         self._publish(now, odom, scan, obs, cmd, beep)
-        if self.ros2 is not None:
-            self.ros2.publish(
+        for outputs in self._outputs:
+            outputs.publish(
                 now, scan=scan, odom=odom, tracks=tracks, command=(cmd.v, cmd.omega), beep=beep,
                 sensor_map=obs.sensor_map, resolution=self.policy.spec.resolution,
             )  # fmt: skip

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import tomllib
 import zipfile
+from pathlib import Path
 
 from locations import ROOT
 
@@ -60,15 +61,14 @@ def test_the_robot_install_pulls_neither_torch_nor_ray():
 ROBOT_FOLDERS = ("runtime", "drivers", "sim")
 
 
-def _imported_modules(folder: str) -> set[str]:
-    """Top-level names of every module imported anywhere in `folder`, inside functions too."""
+def _imported_modules(source: Path) -> set[str]:
+    """Top-level names of every module `source` imports, inside functions too."""
     names = set()
-    for source in (ROOT / folder).rglob("*.py"):
-        for node in ast.walk(ast.parse(source.read_text(), str(source))):
-            if isinstance(node, ast.Import):
-                names.update(alias.name.split(".")[0] for alias in node.names)
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
+    for node in ast.walk(ast.parse(source.read_text(), str(source))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
     return names
 
 
@@ -76,15 +76,22 @@ def _normalized(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+def _names(requirements: list[str]) -> set[str]:
+    return {_normalized(re.split(r"[<>=!~ ;\[]", req, maxsplit=1)[0]) for req in requirements}
+
+
 def test_every_third_party_import_of_the_robot_install_is_a_core_dependency():
     """sli-record import-bag on a robot needs rosbags: a module that only an extra provides
-    would fail there with a traceback."""
+    would fail there with a traceback. The one exception is the `live` extra of the live view,
+    which `--foxglove` asks for in one line (tests/runtime/test_live_view.py)."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    core = {_normalized(re.split(r"[<>=!~ ;\[]", req, maxsplit=1)[0])
-            for req in project["dependencies"]}  # fmt: skip
+    core = _names(project["dependencies"])
+    live = _names(project["optional-dependencies"]["live"])
     providers = importlib.metadata.packages_distributions()
     for folder in ROBOT_FOLDERS:
-        third_party = _imported_modules(folder) - set(sys.stdlib_module_names) - {"sli"}
-        for module in sorted(third_party):
-            distributions = {_normalized(d) for d in providers.get(module, [module])}
-            assert distributions & core, f"{folder}/ imports {module}, not a core dependency"
+        for source in (ROOT / folder).rglob("*.py"):
+            allowed = core | live if source.name == "live_view.py" else core
+            third_party = _imported_modules(source) - set(sys.stdlib_module_names) - {"sli"}
+            for module in sorted(third_party):
+                distributions = {_normalized(d) for d in providers.get(module, [module])}
+                assert distributions & allowed, f"{source} imports {module}: not a dependency"
