@@ -53,6 +53,11 @@ def test_print_config_is_a_file_that_reads_back_the_same(tmp_path, capsys):
     assert capsys.readouterr().out == printed
 
 
+def test_every_flag_is_a_key_of_the_file():
+    flags = {action.dest for action in cli.build_parser()._actions}
+    assert flags - {key.dest for key in config.KEYS} == {"config", "print_config", "help"}
+
+
 def test_the_documented_example_is_the_shipped_file():
     doc = (ROOT / "docs" / "robot-setup.md").read_text()
     block = re.search(r"```toml\n(.*?)```", doc, re.DOTALL)
