@@ -12,6 +12,7 @@ import pytest
 
 from sli.drivers.hokuyo.emulator import HokuyoEmulator
 from sli.drivers.kobuki.emulator import KobukiEmulator
+from sli.drivers.recording_format import RecordingError
 from sli.drivers.recording_reader import summarize
 from sli.drivers.replay_robot import ReplayRobot
 
@@ -19,11 +20,21 @@ RECORD = (sys.executable, "-m", "sli.drivers.record_cli")
 Y2020_NS = 1_577_836_800 * 10**9
 
 
-def wait_for_bytes(path: Path, size: int, timeout_s: float = 10.0) -> None:
+def wait_for_scans(path: Path, count: int, timeout_s: float = 60.0) -> None:
+    """Until the flushed part of the recording holds `count` scans (the file is readable while
+    it is written); generous, as a loaded machine starts Python and the devices slowly."""
     deadline = time.monotonic() + timeout_s
-    while not (path.exists() and path.stat().st_size >= size):
-        assert time.monotonic() < deadline, f"{path} did not grow to {size} bytes"
+    while not (path.exists() and _scans(path) >= count):
+        assert time.monotonic() < deadline, f"{path} did not reach {count} scans"
         time.sleep(0.05)
+
+
+def _scans(path: Path) -> int:
+    try:
+        topic = summarize(path).topics.get("/scan")
+    except RecordingError:  # not even the header flushed yet
+        return 0
+    return 0 if topic is None else topic.messages
 
 
 def replayed_scans(path: Path) -> int:
@@ -46,19 +57,34 @@ def devices():
         yield kobuki, hokuyo
 
 
-def start_recording(devices, out: Path, *extra: str) -> subprocess.Popen:
-    kobuki, hokuyo = devices
-    return subprocess.Popen(
-        [*RECORD, "--kobuki-port", kobuki.port, "--hokuyo-port", hokuyo.port, *extra, str(out)],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+@pytest.fixture
+def start_recording(devices):
+    """Starts `sli-record` on both emulators; a recorder a failed test left running is killed,
+    so that it does not hold the ptys for the next test."""
+    started: list[subprocess.Popen] = []
+
+    def start(out: Path, *extra: str) -> subprocess.Popen:
+        kobuki, hokuyo = devices
+        proc = subprocess.Popen(
+            [*RECORD, "--kobuki-port", kobuki.port, "--hokuyo-port", hokuyo.port, *extra,
+             str(out)],
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
 
 
-def test_sigterm_finishes_the_file(devices, tmp_path: Path) -> None:
+def test_sigterm_finishes_the_file(devices, start_recording, tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
-    proc = start_recording(devices, out)
-    wait_for_bytes(out, 40_000)  # a second or so of streaming
+    proc = start_recording(out)
+    wait_for_scans(out, 10)  # a quarter of a second or so of streaming
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
@@ -81,10 +107,10 @@ def test_sigterm_finishes_the_file(devices, tmp_path: Path) -> None:
     assert not hokuyo.streaming  # the driver stopped the laser (QT) on the way out
 
 
-def test_sigkill_leaves_a_file_that_replays_up_to_the_cut(devices, tmp_path: Path) -> None:
+def test_sigkill_leaves_a_file_that_replays_up_to_the_cut(start_recording, tmp_path: Path) -> None:
     out = tmp_path / "killed.mcap"
-    proc = start_recording(devices, out)
-    wait_for_bytes(out, 60_000)
+    proc = start_recording(out)
+    wait_for_scans(out, 20)
     time.sleep(0.6)  # past one flush interval
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=10)
