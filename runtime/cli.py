@@ -234,16 +234,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="address to listen on; another than loopback lets anyone who reaches it watch",
     )
     live.add_argument(
-        "--foxglove-port", type=_port, default=8765, metavar="PORT", help="WebSocket port"
+        "--foxglove-port",
+        type=integer(1, 65535),
+        default=8765,
+        metavar="PORT",
+        help="WebSocket port",
     )
     return p
-
-
-def _port(text: str) -> int:
-    port = int(text)
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"port {port}: use 1..65535")
-    return port
 
 
 def make_robot(args: argparse.Namespace, recorder: Recorder | None = None) -> Robot:
@@ -351,7 +348,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
-    file_values = {} if args.config is None else config_file.load(args.config)
+    file_values = {} if args.config is None else config_file.load(args.config, parser)
     return config_file.apply(args, file_values, config_file.explicit_dests(parser, argv))
 
 
@@ -503,7 +500,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _open_ros2(args, session, clock, policy: Policy, config: LoopConfig) -> Any:
-    """The ROS 2 bridge; rosbags is imported only when it is asked for."""
+    """The ROS 2 bridge; its modules load only when it is asked for."""
     from sli.runtime.ros2 import options
     from sli.runtime.ros2.bridge import Ros2Bridge
     from sli.runtime.ros2.rmw_zenoh import Ros2NameError
@@ -516,10 +513,9 @@ def _open_ros2(args, session, clock, policy: Policy, config: LoopConfig) -> Any:
 
 
 def _open_live_view(args, clock, policy: Policy, config: LoopConfig) -> Any:
-    """The Foxglove live view; foxglove-sdk (and rosbags) are imported only when it is asked
-    for."""
+    """The Foxglove live view; foxglove-sdk is imported only when it is asked for."""
     from sli.runtime.live_view import LiveView, LiveViewError
-    from sli.runtime.ros2.outputs import OutputSettings
+    from sli.runtime.ros2.options import OutputSettings
 
     settings = OutputSettings(laser=config.laser, pedestrian_radius=policy.spec.pedestrian_radius)
     try:

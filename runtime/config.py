@@ -14,12 +14,10 @@ from __future__ import annotations
 import argparse
 import math
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-from sli.runtime.telemetry import check_robot_id
 
 
 class ConfigError(ValueError):
@@ -33,11 +31,11 @@ class Key:
     dest: str  # the argparse destination (or a config-only setting of that name)
     kind: type  # str, Path, bool, int, float or list (of strings)
     default: Any = None  # for config-only settings; flags take theirs from the parser
+    # Bounds of the settings that exist only here; a flag's own type checks its key's value.
     low: float | None = None  # inclusive bounds for numbers
     high: float | None = None
     positive: bool = False  # numbers: strictly > 0
     choices: tuple[str, ...] = ()
-    check: Callable[[str], str] | None = None  # strings: raises ValueError when refused
     invert: bool = False  # a `--no-x` flag: the file says `enabled = true`
 
     @property
@@ -50,33 +48,33 @@ KEYS: tuple[Key, ...] = (
     # runtime
     Key("runtime", "robot", "robot", str, choices=("sim", "kobuki", "replay")),
     Key("runtime", "model", "model", Path),
-    Key("runtime", "rate", "rate", float, positive=True, high=1000.0),
-    Key("runtime", "duration", "duration", float, positive=True),
+    Key("runtime", "rate", "rate", float),
+    Key("runtime", "duration", "duration", float),
     Key("runtime", "realtime", "realtime", bool),
-    Key("runtime", "cpu", "cpu", int, low=0),
+    Key("runtime", "cpu", "cpu", int),
     Key("runtime", "stats_json", "stats_json", Path),
     Key("runtime", "record", "record", Path),
     Key("runtime", "quiet", "quiet", bool),
     # simulator and replay
     Key("simulator", "scenario", "scenario", str, choices=("random", "circular", "replay")),
     Key("simulator", "trajectories", "trajectories", Path),
-    Key("simulator", "episodes", "episodes", int, low=1),
-    Key("simulator", "seed", "seed", int, low=0),
+    Key("simulator", "episodes", "episodes", int),
+    Key("simulator", "seed", "seed", int),
     Key("simulator", "fast", "fast", bool),
     Key("replay", "file", "replay", Path),
     # navigation
     Key("navigation", "goal", "goal", str),
     Key("navigation", "accept_goals", "accept_goals", bool),
-    Key("navigation", "max_goal_distance", "max_goal_distance", float, positive=True),
+    Key("navigation", "max_goal_distance", "max_goal_distance", float),
     Key("navigation", "interaction", "interaction", str),
-    Key("navigation", "beep_threshold", "beep_threshold", float, low=0.0, high=1.0),
-    Key("navigation", "beep_hysteresis", "beep_hysteresis", float, low=0.0, high=1.0),
-    Key("navigation", "beep_interval", "beep_interval", float, low=0.0),
+    Key("navigation", "beep_threshold", "beep_threshold", float),
+    Key("navigation", "beep_hysteresis", "beep_hysteresis", float),
+    Key("navigation", "beep_interval", "beep_interval", float),
     Key("navigation", "pedestrians", "pedestrians", str, choices=("sim", "zenoh", "ros2", "none")),
     # safety: the timeouts are flags too, the limits live only here
-    Key("safety", "scan_timeout", "scan_timeout", float, positive=True),
-    Key("safety", "odom_timeout", "odom_timeout", float, positive=True),
-    Key("safety", "tracks_timeout", "tracks_timeout", float, positive=True),
+    Key("safety", "scan_timeout", "scan_timeout", float),
+    Key("safety", "odom_timeout", "odom_timeout", float),
+    Key("safety", "tracks_timeout", "tracks_timeout", float),
     Key("safety", "v_max", "safety_v_max", float, 0.6, low=0.0, high=0.6),
     Key("safety", "w_max", "safety_w_max", float, 0.9, low=0.0, high=0.9),
     Key("safety", "v_accel", "safety_v_accel", float, 0.5, positive=True, high=5.0),
@@ -102,29 +100,32 @@ KEYS: tuple[Key, ...] = (
     Key("laser_mount", "yaw", "laser_yaw", float, 0.0, low=-_PI, high=_PI),
     # telemetry and zenoh
     Key("telemetry", "enabled", "no_telemetry", bool, invert=True),
-    Key("telemetry", "robot_id", "robot_id", str, check=check_robot_id),
+    Key("telemetry", "robot_id", "robot_id", str),
     Key("zenoh", "config", "zenoh_config", Path),
     Key("zenoh", "listen", "listen", list),
     Key("zenoh", "connect", "connect", list),
     Key("zenoh", "multicast", "no_multicast", bool, invert=True),
     # ROS 2 over zenoh (docs/ros2.md)
     Key("ros2", "enabled", "ros2", bool),
-    Key("ros2", "domain_id", "ros_domain_id", int, low=0, high=232),
+    Key("ros2", "domain_id", "ros_domain_id", int),
     Key("ros2", "namespace", "ros_namespace", str),
     Key("ros2", "node_name", "ros_node_name", str),
     # the Foxglove live view (docs/ros2.md)
     Key("foxglove", "enabled", "foxglove", bool),
     Key("foxglove", "host", "foxglove_host", str),
-    Key("foxglove", "port", "foxglove_port", int, low=1, high=65535),
+    Key("foxglove", "port", "foxglove_port", int),
 )
 CONFIG_ONLY = {key.dest: key.default for key in KEYS if key.default is not None}
 _BY_SECTION: dict[str, dict[str, Key]] = {}
 for _key in KEYS:
     _BY_SECTION.setdefault(_key.section, {})[_key.name] = _key
+_BY_DEST = {key.dest: key for key in KEYS}
 
 
-def load(path: Path) -> dict[str, Any]:
-    """The file's settings, dest -> value (booleans of `invert` keys already inverted)."""
+def load(path: Path, parser: argparse.ArgumentParser) -> dict[str, Any]:
+    """The file's settings, dest -> value (booleans of `invert` keys already inverted). A value
+    whose flag has a type passes that type's checks too: a file allows nothing that the
+    command line refuses."""
     try:
         with open(path, "rb") as file:
             document = tomllib.load(file)
@@ -148,6 +149,16 @@ def load(path: Path) -> dict[str, Any]:
             except ValueError as err:
                 raise ConfigError(f"config {path}: {key.label}: {err}") from None
             values[key.dest] = (not value) if key.invert else value
+    types = {action.dest: action.type for action in parser._actions if callable(action.type)}
+    for dest, value in values.items():
+        flag_type = types.get(dest)
+        if flag_type is None:
+            continue
+        try:
+            for item in value if isinstance(value, list) else [value]:
+                flag_type(str(item))
+        except (ValueError, argparse.ArgumentTypeError) as err:
+            raise ConfigError(f"config {path}: {_BY_DEST[dest].label}: {err}") from None
     return values
 
 
@@ -162,8 +173,6 @@ def _checked(key: Key, raw: Any) -> Any:
             raise ValueError(f"must be a non-empty string, got {_shown(raw)}")
         if key.choices and raw not in key.choices:
             raise ValueError(f"must be one of {', '.join(key.choices)}, got {raw!r}")
-        if key.check is not None:
-            key.check(raw)
         return Path(raw) if kind is Path else raw
     if kind is list:
         if not isinstance(raw, list) or not all(isinstance(item, str) and item for item in raw):

@@ -19,7 +19,8 @@ from collections.abc import Callable
 from typing import Any
 
 from sli.drivers import ros2_types as t
-from sli.runtime.ros2.outputs import TOPICS, OutputSettings, ReadingsPublisher
+from sli.runtime.ros2.options import OutputSettings
+from sli.runtime.ros2.outputs import TOPICS, ReadingsPublisher
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765

@@ -10,7 +10,6 @@ at its rate, and nothing is encoded for a topic nobody listens to.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -18,7 +17,7 @@ import numpy as np
 from sli.drivers import ros2_messages as m
 from sli.drivers import ros2_types as t
 from sli.drivers.base import Odometry, Scan, Tracks
-from sli.runtime.laser import LaserSettings
+from sli.runtime.ros2.options import OutputSettings
 from sli.runtime.telemetry import RateLimiter
 
 # name -> (topic, relative to a ROS 2 namespace unless absolute; ROS 2 type)
@@ -41,18 +40,6 @@ class Sink(Protocol):
     matched: bool
 
     def put(self, cdr: bytes, source_ns: int | None = None) -> bool: ...
-
-
-@dataclass(frozen=True)
-class OutputSettings:
-    laser: LaserSettings = field(default_factory=LaserSettings)
-    pedestrian_radius: float = 0.3  # the markers' size: the observation's disk
-    scan_hz: float = 40.0  # a UTM-30LX scans at 40 Hz: every scan
-    odom_hz: float = 30.0  # /odom and /tf
-    cmd_vel_hz: float = 30.0
-    people_hz: float = 10.0
-    beep_idle_hz: float = 2.0  # `false` this often; `true` on every beeping tick
-    map_hz: float = 2.0
 
 
 class ReadingsPublisher:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import zenoh
 
 from sli.drivers.ros2_types import dds_name, type_hash
+from sli.runtime.ros2.options import MAX_DOMAIN_ID
 
 LIVELINESS_PREFIX = "@ros2_lv"
 # The QoS chunk of a token for the default profile (reliable, volatile, keep last 10): empty
@@ -101,8 +102,8 @@ class Node:
     NODE_ID = 0
 
     def __init__(self, session: zenoh.Session, node: NodeName) -> None:
-        if not 0 <= node.domain_id <= 232:
-            raise Ros2NameError(f"ROS 2 domain id {node.domain_id}: use 0..232")
+        if not 0 <= node.domain_id <= MAX_DOMAIN_ID:
+            raise Ros2NameError(f"ROS 2 domain id {node.domain_id}: use 0..{MAX_DOMAIN_ID}")
         check_node_name(node.name)
         self.node = NodeName(node.domain_id, check_namespace(node.namespace), node.name)
         self.session = session

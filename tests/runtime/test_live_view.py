@@ -21,7 +21,7 @@ from websockets.sync.client import connect
 from sli.drivers.base import Odometry, Scan
 from sli.runtime import live_view
 from sli.runtime.live_view import LiveView
-from sli.runtime.ros2.outputs import OutputSettings
+from sli.runtime.ros2.options import OutputSettings
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 SUBPROTOCOL = "foxglove.sdk.v1"

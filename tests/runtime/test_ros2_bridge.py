@@ -19,8 +19,7 @@ from sli.drivers.ros2_types import typestore
 from sli.runtime.laser import LaserSettings
 from sli.runtime.ros2 import rmw_zenoh
 from sli.runtime.ros2.bridge import Ros2Bridge
-from sli.runtime.ros2.options import Ros2Options
-from sli.runtime.ros2.outputs import OutputSettings
+from sli.runtime.ros2.options import OutputSettings, Ros2Options
 
 # The design document's example: std_msgs/String's key chunks on topic `chatter`, domain 0.
 CHATTER_KEY = (
