@@ -50,8 +50,12 @@ class Ros2Bridge:
                 name: self.node.publisher(topic, typename)
                 for name, (topic, typename) in TOPICS.items()
             }
-            self.node.subscription(GOAL_TOPIC, t.POSE_STAMPED, self._on_goal)
-            self.node.subscription(PEOPLE_TOPIC, t.PEOPLE, self._on_people)
+            self.node.subscription(
+                GOAL_TOPIC, t.POSE_STAMPED, self._on_goal, lambda key: self._foreign("goal", key)
+            )
+            self.node.subscription(
+                PEOPLE_TOPIC, t.PEOPLE, self._on_people, lambda key: self._foreign("people", key)
+            )
         except BaseException:
             self.node.close()
             raise
@@ -102,6 +106,11 @@ class Ros2Bridge:
             self._tracks = inputs.parse_people(_payload(sample), arrival_ns)
         except inputs.InputError as err:
             self._reject("people", str(err))
+
+    def _foreign(self, name: str, key: str) -> None:
+        """A sample put on a key expression that covers the input's data key: refused."""
+        shown = key if len(key) <= 80 else f"{key[:80]}..."
+        self._reject(name, f"key expression {shown} is not the input's own key")
 
     def _reject(self, name: str, reason: str) -> None:
         suppressed = self._rejections[name].admit(time.monotonic_ns())

@@ -135,13 +135,18 @@ class Node:
         return publisher
 
     def subscription(
-        self, topic: str, typename: str, callback: Callable[[zenoh.Sample], None]
+        self,
+        topic: str,
+        typename: str,
+        callback: Callable[[zenoh.Sample], None],
+        foreign: Callable[[str], None],
     ) -> Subscription:
         """Subscribes to `topic` with any type hash: Humble's rmw_zenoh publishes
-        `TypeHashNotSupported` there; the type name still has to match."""
+        `TypeHashNotSupported` there; the type name still has to match. `foreign` gets the key
+        of a sample that was not put on the topic's own data key."""
         key, token = self._entity("MS", topic, typename)
         any_hash = key.rsplit("/", 1)[0] + "/*"
-        subscription = Subscription(self.session, any_hash, token, callback)
+        subscription = Subscription(self.session, any_hash, token, callback, foreign)
         self._entities.append(subscription)
         return subscription
 
@@ -195,17 +200,36 @@ class Publisher:
 
 
 class Subscription:
+    """Takes the topic's data key with any type hash (`key` ends in `/*`). Zenoh also delivers
+    a put on any covering key expression (`0/**`, `0/goal_pose/*/*`, `0/go$*`), which an ACL
+    rule written for the exact key does not match: such samples go to `foreign` instead."""
+
     def __init__(
         self,
         session: zenoh.Session,
         key: str,
         token: str,
         callback: Callable[[zenoh.Sample], None],
+        foreign: Callable[[str], None],
     ) -> None:
         self.key = key
         self.token_key = token
-        self._subscriber = session.declare_subscriber(key, callback)
+        self._prefix = key.removesuffix("*")
+        self._callback, self._foreign = callback, foreign
+        self._subscriber = session.declare_subscriber(key, self._deliver)
         self._token = session.liveliness().declare_token(token)
+
+    def owns(self, key: str) -> bool:
+        """`key` is this topic's data key with one literal hash chunk."""
+        chunk = key.removeprefix(self._prefix)
+        return key.startswith(self._prefix) and bool(chunk) and not any(c in chunk for c in "/*$")
+
+    def _deliver(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if self.owns(key):
+            self._callback(sample)
+        else:
+            self._foreign(key)
 
     def close(self) -> None:
         self._token.undeclare()

@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from ros2_cdr import pose_stamped
 from rosbags.typesys import Stores, get_typestore
 from zenoh_loopback import connected, listening, loopback_endpoint, wait_for
 
@@ -240,3 +241,27 @@ def test_nothing_is_encoded_without_subscribers(bridge_and_peer):
     bridge.publish(time.monotonic_ns(), scan=scan, odom=odom, tracks=tracks, command=(0, 0),
                    beep=True, sensor_map=sensor_map, resolution=0.125)  # fmt: skip
     assert calls == []
+
+
+@pytest.mark.parametrize(
+    "covering",
+    ["3/**", "3/goal_pose/*/*", "3/goal_pose/geometry_msgs::msg::dds_::PoseStamped_/RI$*"],
+)
+def test_a_goal_put_on_a_covering_key_expression_is_refused(bridge_and_peer, covering):
+    """An ACL rule written for the goal's data key does not match a put on a key expression
+    that covers it, and zenoh delivers that put: the bridge refuses it itself."""
+    bridge, peer = bridge_and_peer
+    covering_pub = peer.declare_publisher(covering)
+    assert wait_for(lambda: covering_pub.matching_status.matching)
+    covering_pub.put(pose_stamped(1.0, 2.0))
+    events: list[tuple[str, dict]] = []  # `3/**` covers /people too: refused there as well
+    assert wait_for(lambda: events.extend(bridge.pop_events()) or "goal_rejected" in dict(events))
+    assert "is not the input's own key" in dict(events)["goal_rejected"]["reason"]
+    assert bridge.take_goal() is None
+    own = rmw_zenoh.data_key(3, "/goal_pose", "geometry_msgs/msg/PoseStamped")
+    own_pub = peer.declare_publisher(own)
+    assert wait_for(lambda: own_pub.matching_status.matching)
+    own_pub.put(pose_stamped(1.0, 2.0))
+    goals: list = []
+    assert wait_for(lambda: goals.append(bridge.take_goal()) or goals[-1] is not None)
+    assert goals[-1] == (1.0, 2.0, 0.0)

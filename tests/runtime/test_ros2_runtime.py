@@ -10,26 +10,10 @@ import signal
 import subprocess
 import sys
 
-from rosbags.typesys import Stores, get_typestore
+from ros2_cdr import STORE, pose_stamped
 from zenoh_loopback import connected, loopback_endpoint, wait_for
 
 from sli.runtime.ros2.rmw_zenoh import data_key
-
-STORE = get_typestore(Stores.ROS2_JAZZY)
-
-
-def pose_stamped(x: float, y: float, frame: str = "odom") -> bytes:
-    t = STORE.types
-    msg = t["geometry_msgs/msg/PoseStamped"](
-        header=t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=1_800_000_000, nanosec=0), frame_id=frame
-        ),
-        pose=t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-        ),
-    )
-    return bytes(STORE.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
 
 
 def test_goal_pose_moves_the_simulated_robot_and_bad_cdr_is_refused():
