@@ -92,6 +92,7 @@ class RecordingWriter:
         self.laser_frame = laser_frame
         # host clock -> UNIX epoch, for the log times of format 2 (format 1 keeps host time)
         self.epoch_offset_ns = time.time_ns() - time.monotonic_ns() if profile else 0
+        self._last_log_time = 0
         try:
             self._file: IO[bytes] = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115
         except FileExistsError:
@@ -158,8 +159,14 @@ class RecordingWriter:
         if channel is None:
             channel = self._register(topic, encoding, schema, channel_metadata or {})
         seq = self._sequence[channel] = self._sequence[channel] + 1
+        log_time = log_time_ns + self.epoch_offset_ns
+        if self.profile:
+            # Format 2 has no indexes (see __init__), and rosbags reads an unindexed file only
+            # if its log times never decrease: a message stamped before the last one written
+            # (another thread's, a moment earlier) takes that one's log time.
+            log_time = self._last_log_time = max(log_time, self._last_log_time)
         # publish_time keeps the host stamp where the log time is on the epoch (format 2)
-        self._mcap.add_message(channel, log_time_ns + self.epoch_offset_ns, data, log_time_ns, seq)
+        self._mcap.add_message(channel, log_time, data, log_time_ns, seq)
         self.messages += 1
         self.bytes += len(data)
         self._unflushed = True

@@ -91,12 +91,18 @@ def test_every_channel_is_cdr_and_publish_time_keeps_the_host_stamp(tmp_path):
         assert raw.metadata["protocol"] == "scip2"
         assert raw.metadata["encoding"] == "application/octet-stream"
         stamps = [m.publish_time for _, c, m in reader.iter_messages() if c.topic == "/scan"]
-        offsets = {
-            m.log_time - m.publish_time for _, c, m in reader.iter_messages(log_time_order=False)
-        }
+        in_file_order = [(m.log_time, m.publish_time)
+                         for _, _, m in reader.iter_messages(log_time_order=False)]  # fmt: skip
     assert stamps == [s.stamp_ns for s in scans]
-    assert len(offsets) == 1  # one clock offset for the whole file
-    assert abs(offsets.pop() - (time.time_ns() - time.monotonic_ns())) < 5e9
+    # One clock offset for the whole file, and log times that never go back: the event, written
+    # last but stamped first, takes the log time of the message before it.
+    offset = in_file_order[0][0] - in_file_order[0][1]
+    assert abs(offset - (time.time_ns() - time.monotonic_ns())) < 5e9
+    previous = 0
+    for log_time, publish_time in in_file_order:
+        assert log_time == max(publish_time + offset, previous)
+        previous = log_time
+    assert in_file_order[-1][0] > in_file_order[-1][1] + offset  # the event was moved
 
 
 def test_replay_reads_format_2(tmp_path):
