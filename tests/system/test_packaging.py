@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import ast
 import importlib.metadata
 import re
 import subprocess
 import sys
 import tomllib
 import zipfile
-from pathlib import Path
 
+from import_rules import CONFINED, THIRD_PARTY
 from locations import ROOT
 
 
@@ -61,17 +60,6 @@ def test_the_robot_install_pulls_neither_torch_nor_ray():
 ROBOT_FOLDERS = ("runtime", "drivers", "sim")
 
 
-def _imported_modules(source: Path) -> set[str]:
-    """Top-level names of every module `source` imports, inside functions too."""
-    names = set()
-    for node in ast.walk(ast.parse(source.read_text(), str(source))):
-        if isinstance(node, ast.Import):
-            names.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
-    return names
-
-
 def _normalized(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
@@ -80,18 +68,15 @@ def _names(requirements: list[str]) -> set[str]:
     return {_normalized(re.split(r"[<>=!~ ;\[]", req, maxsplit=1)[0]) for req in requirements}
 
 
-def test_every_third_party_import_of_the_robot_install_is_a_core_dependency():
+def test_every_library_the_robot_install_may_import_is_a_core_dependency():
     """sli-record import-bag on a robot needs rosbags: a module that only an extra provides
-    would fail there with a traceback. The one exception is the `live` extra of the live view,
-    which `--foxglove` asks for in one line (tests/runtime/test_live_view.py)."""
+    would fail there with a traceback. The import rules (tests/import_rules.py) bound what the
+    code imports; a library confined to one module of an extra (the live view's foxglove-sdk,
+    which `--foxglove` asks for in one line) is the exception."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     core = _names(project["dependencies"])
-    live = _names(project["optional-dependencies"]["live"])
     providers = importlib.metadata.packages_distributions()
     for folder in ROBOT_FOLDERS:
-        for source in (ROOT / folder).rglob("*.py"):
-            allowed = core | live if source.name == "live_view.py" else core
-            third_party = _imported_modules(source) - set(sys.stdlib_module_names) - {"sli"}
-            for module in sorted(third_party):
-                distributions = {_normalized(d) for d in providers.get(module, [module])}
-                assert distributions & allowed, f"{source} imports {module}: not a dependency"
+        for module in sorted(THIRD_PARTY[folder] - set(CONFINED)):
+            distributions = {_normalized(d) for d in providers.get(module, [module])}
+            assert distributions & core, f"{folder}/ may import {module}: not a core dependency"
