@@ -18,6 +18,7 @@ from sli.options.numbers import SEED_MAX, integer
 from sli.options.parser import OneLineParser
 from sli.train.cluster import ClusterUnavailable, exit_now
 from sli.train.commands import UsageError, add_commands
+from sli.train.legs import add_legs_command
 from sli.train.processes import WorkerLost
 
 
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_init(sub)
     add_commands(sub)
+    add_legs_command(sub)
     return parser
 
 

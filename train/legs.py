@@ -1,0 +1,212 @@
+"""`sli-train legs`: train the leg classifier of `sli.perception` and measure it on real scans.
+
+    sli-train legs [--data ../shared/data/laser/legs] [-o perception/models/legs.npz]
+    sli-train legs --evaluate [--model FILE]     (held-out figures of an existing classifier)
+
+Training uses the simulator's two-leg pedestrians (random worlds, seeds from 100000 up, away
+from the evaluation seeds) and the real annotated bags except the held-out ones: positive bag
+HELD_OUT_POSITIVE and the last HELD_OUT_NEGATIVE fraction of every negative topic. The network
+is a two-hidden-layer perceptron on `sli.perception.features`; its threshold is the lowest one
+that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from sli.perception.classifier import ClassifierError, LegClassifier, bundled_classifier
+from sli.perception.detector import LegDetector
+from sli.perception.segmentation import Segmenter
+from sli.train.leg_data import (
+    LABEL_MATCH_M,
+    AnnotatedScan,
+    label_real,
+    label_simulated,
+    read_negative_bag,
+    read_positive_bag,
+    simulated_scans,
+)
+
+DEFAULT_SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+POSITIVE_BAGS = (3, 4, 6, 7)
+HELD_OUT_POSITIVE = 7
+HELD_OUT_NEGATIVE = 0.3  # the last 30 % of each negative topic, in time order
+TARGET_FP_PER_SCAN = 0.3  # the issue's bound on false legs per negative scan
+REAL_SHARE = 0.7  # of the training loss: real clusters; the rest is simulated ones
+SIM_SEEDS = range(100_000, 100_150)
+HIDDEN = (32, 16)
+
+
+def add_legs_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "legs",
+        help="train the leg classifier (simulated legs + real annotated scans)",
+        description=__doc__.split("\n\n")[2],
+    )
+    p.add_argument("--data", type=Path, default=None, help="folder of the annotated leg bags")
+    p.add_argument("-o", "--output", type=Path, default=None, help="classifier file to write")
+    p.add_argument("--evaluate", action="store_true", help="only evaluate --model on held-out")
+    p.add_argument("--model", type=Path, default=None, help="classifier for --evaluate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=300)
+    p.set_defaults(func=_run)
+
+
+def _usage(message: str) -> Exception:
+    from sli.train.commands import UsageError
+
+    return UsageError(message)
+
+
+def _data_dir(args: argparse.Namespace) -> Path:
+    shared = Path(os.environ.get("SLI_SHARED_DATA", DEFAULT_SHARED))
+    data = args.data or shared / "laser" / "legs"
+    missing = [f"positive_{b}_extracted.bag" for b in POSITIVE_BAGS] + ["negative_2.bag"]
+    missing = [name for name in missing if not (data / name).is_file()]
+    if missing:
+        raise _usage(f"{data}: missing {', '.join(missing)}")
+    return data
+
+
+def split_real(data: Path) -> tuple[dict, dict]:
+    """(training, held-out) real scans: {"positive": [...], "negative": [...]} each."""
+    train: dict[str, list[AnnotatedScan]] = {"positive": [], "negative": []}
+    held: dict[str, list[AnnotatedScan]] = {"positive": [], "negative": []}
+    for bag in POSITIVE_BAGS:
+        scans = read_positive_bag(data / f"positive_{bag}_extracted.bag")
+        (held if bag == HELD_OUT_POSITIVE else train)["positive"] += scans
+    for scans in read_negative_bag(data / "negative_2.bag").values():
+        cut = round(len(scans) * (1.0 - HELD_OUT_NEGATIVE))
+        train["negative"] += scans[:cut]
+        held["negative"] += scans[cut:]
+    return train, held
+
+
+def evaluate_real(detector: LegDetector, positive: list, negative: list) -> dict:
+    """Leg recall within LABEL_MATCH_M on annotated scans, false legs per negative scan."""
+    found = total = 0
+    for scan in positive:
+        legs = detector(scan.ranges, scan.angles).positions
+        total += len(scan.legs)
+        if len(legs) and len(scan.legs):
+            d = np.hypot(*(scan.legs[:, None] - legs[None]).transpose(2, 0, 1))
+            found += int((d.min(1) <= LABEL_MATCH_M).sum())
+    false = sum(len(detector(s.ranges, s.angles).positions) for s in negative)
+    return {
+        "positive_scans": len(positive),
+        "annotated_legs": total,
+        "recall": round(found / max(total, 1), 4),
+        "negative_scans": len(negative),
+        "false_legs_per_scan": round(false / max(len(negative), 1), 4),
+    }
+
+
+def _balanced(labels: np.ndarray, share: float) -> np.ndarray:
+    """Sample weights that give each class half of `share` of the total weight."""
+    pos = max(float(labels.sum()), 1.0)
+    neg = max(len(labels) - pos, 1.0)
+    return np.where(labels == 1, 0.5 / pos, 0.5 / neg) * share
+
+
+def _fit(
+    features: np.ndarray, labels: np.ndarray, weights: np.ndarray, seed: int, epochs: int
+) -> LegClassifier:
+    import torch
+
+    torch.set_num_threads(1)  # a small full-batch problem: threads only contend
+    torch.manual_seed(seed)
+    mean = features.mean(0)
+    scale = features.std(0) + 1e-6
+    x = torch.tensor((features - mean) / scale, dtype=torch.float32)
+    y = torch.tensor(labels, dtype=torch.float32)
+    w = torch.tensor(weights / weights.mean(), dtype=torch.float32)
+    widths = [features.shape[1], *HIDDEN, 1]
+    mods: list[torch.nn.Module] = []
+    for i, (a, b) in enumerate(itertools.pairwise(widths)):
+        mods.append(torch.nn.Linear(a, b))
+        if i < len(widths) - 2:
+            mods.append(torch.nn.ReLU())
+    net = torch.nn.Sequential(*mods)
+    loss_fn = torch.nn.BCEWithLogitsLoss(reduction="none")
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=1e-3)
+    for _ in range(epochs):
+        opt.zero_grad()
+        loss = (loss_fn(net(x)[:, 0], y) * w).mean()
+        loss.backward()
+        opt.step()
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
+    return LegClassifier(mean, scale, layers, 0.5)
+
+
+def _threshold(classifier: LegClassifier, neg_features: np.ndarray, neg_scans: int) -> float:
+    """The lowest threshold with at most TARGET_FP_PER_SCAN false legs per negative scan."""
+    prob = np.sort(classifier.probabilities(neg_features))[::-1]
+    allowed = int(TARGET_FP_PER_SCAN * neg_scans)
+    threshold = float(prob[allowed]) if allowed < len(prob) else 0.05
+    return float(np.clip(np.nextafter(threshold, 1.0), 0.05, 0.99))
+
+
+def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier, dict]:
+    segmenter = Segmenter()
+    train, held = split_real(data)
+    fp, lp = label_real(train["positive"], segmenter)
+    fn, ln = label_real(train["negative"], segmenter)
+    from sli.sim.params import SimParams
+
+    fs, ls = label_simulated(simulated_scans(SIM_SEEDS), segmenter, SimParams().leg_radius)
+    features = np.concatenate([fp, fn, fs]).astype(np.float32)
+    real = np.concatenate([lp, ln])
+    labels = np.concatenate([real, ls])
+    weights = np.concatenate([_balanced(real, REAL_SHARE), _balanced(ls, 1.0 - REAL_SHARE)])
+    classifier = _fit(features, labels, weights, seed, epochs)
+    classifier.threshold = _threshold(classifier, fn, len(train["negative"]))
+    counts = {
+        "real_leg_clusters": int(lp.sum()),
+        "real_negative_clusters": len(ln),
+        "sim_leg_clusters": int(ls.sum()),
+        "sim_negative_clusters": int(len(ls) - ls.sum()),
+    }
+    classifier.provenance = {
+        "command": "sli-train legs",
+        "seed": seed,
+        "epochs": epochs,
+        "hidden": list(HIDDEN),
+        "real_share": REAL_SHARE,
+        "target_false_legs_per_scan": TARGET_FP_PER_SCAN,
+        "held_out_positive_bag": HELD_OUT_POSITIVE,
+        "held_out_negative_fraction": HELD_OUT_NEGATIVE,
+        "sim_seeds": [SIM_SEEDS.start, SIM_SEEDS.stop],
+        "training": counts,
+    }
+    figures = evaluate_real(LegDetector(classifier, segmenter), held["positive"], held["negative"])
+    classifier.provenance["held_out"] = figures
+    return classifier, figures
+
+
+def _run(args: argparse.Namespace, command: str) -> None:
+    data = _data_dir(args)
+    if args.evaluate:
+        try:
+            classifier = LegClassifier.load(args.model)
+        except ClassifierError as exc:
+            raise _usage(str(exc)) from None
+        _, held = split_real(data)
+        figures = evaluate_real(LegDetector(classifier), held["positive"], held["negative"])
+    else:
+        out = args.output or bundled_classifier()
+        if not out.parent.is_dir():
+            raise _usage(f"{out}: directory {out.parent} does not exist")
+        classifier, figures = train_classifier(data, args.seed, args.epochs)
+        classifier.provenance["command"] = command
+        tmp = out.with_name(f".{out.stem}.tmp.npz")
+        classifier.save(tmp)
+        os.replace(tmp, out)
+        print(f"wrote {out} (threshold {classifier.threshold:.3f})")
+    print(json.dumps({"held_out": figures}))
