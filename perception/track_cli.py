@@ -167,10 +167,9 @@ def run(args: argparse.Namespace) -> None:
         raise TrackError(str(exc)) from None
     perception = PeoplePerception(LegDetector(classifier))
     ids: set[int] = set()
-    frames = odom = 0
+    odom = 0
     for t, ranges, angles, pose in read_scans(Path(args.file), args.topic):
         frame = perception.update(ranges, angles, t, pose)
-        frames += 1
         odom += pose is not None
         ids.update(frame.tracks.ids.tolist())
         if not args.summary:

@@ -179,10 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     nav.add_argument(
         "--pedestrians",
-        choices=("sim", "zenoh", "ros2", "none"),
-        help="pedestrian tracks: the simulator's, an external tracker on sli/<id>/pedestrians "
-        "or on ROS 2 /people (with --ros2), or none (default: sim on the simulator, zenoh on a "
-        "real robot)",
+        choices=("sim", "laser", "zenoh", "ros2", "none"),
+        help="pedestrian tracks: the simulator's, the robot's own laser people tracker, an "
+        "external tracker on sli/<id>/pedestrians or on ROS 2 /people (with --ros2), or none "
+        "(default: sim on the simulator, laser on a real robot, none on a replay)",
     )
 
     safety = p.add_argument_group("safety (timeouts in s, at most 1; docs/safety.md)")
@@ -286,7 +286,7 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
     except ValueError as exc:
         raise UsageError(f"--beep-threshold/--beep-hysteresis: {exc}") from None
     pedestrians = (
-        args.pedestrians or {"sim": "sim", "kobuki": "zenoh", "replay": "none"}[args.robot]
+        args.pedestrians or {"sim": "sim", "kobuki": "laser", "replay": "none"}[args.robot]
     )
     if pedestrians == "sim" and args.robot != "sim":
         raise UsageError("--pedestrians sim needs --robot sim")

@@ -45,6 +45,7 @@ class Telemetry(Protocol):
     def publish_state(self, now_ns: int, **fields: Any) -> bool: ...
     def publish_scan(self, now_ns: int, scan: Scan | None) -> bool: ...
     def publish_maps(self, now_ns: int, sensor_map, ped_map, resolution: float) -> bool: ...
+    def publish_tracks(self, now_ns: int, tracks: Tracks | None, legs, source: str) -> bool: ...
     def publish_stats(self, now_ns: int, stats: Callable[[], dict]) -> bool: ...
     def event(self, kind: str, now_ns: int | None = None, **details: Any) -> bool: ...
     def take_goal(self) -> Goal | None: ...
@@ -81,7 +82,7 @@ class LoopConfig:
     duration_s: float | None = None  # stop after this much loop time
     episodes: int | None = None  # stop after this many finished episodes (simulator)
     seed: int = 0  # first episode's seed; episode i uses seed + i
-    pedestrians: str = "sim"  # where tracks come from: sim (the robot), zenoh, ros2, none
+    pedestrians: str = "sim"  # where tracks come from: sim (the robot), laser, zenoh, ros2, none
     max_goal_distance: float = 20.0
     print_status: Callable[[str], None] | None = None  # gets a one-line status each second
     laser: LaserSettings = field(default_factory=LaserSettings)  # mount pose, window, skip
@@ -163,6 +164,11 @@ class Loop:
         self._last_status_ns = 0
         self._stop_counts: dict[str, int] = {}
         self._device_connected: dict[str, bool] = {}
+        self.laser_people = None
+        if config.pedestrians == "laser":
+            from sli.drivers.laser_pedestrians import LaserPedestrians
+
+            self.laser_people = LaserPedestrians()
 
     # -- control --------------------------------------------------------------------------
 
@@ -218,7 +224,7 @@ class Loop:
             robot.devices(),
         )
         self._report_devices(now, devices)
-        tracks = self._tracks()
+        tracks = self._tracks(scan, odom)
         self._take_inputs(now, odom)
         t1 = perf()
 
@@ -259,7 +265,7 @@ class Loop:
             self._stop_counts[reason] = self._stop_counts.get(reason, 0) + 1
         t5 = perf()
 
-        self._publish(now, odom, scan, obs, cmd, beep)
+        self._publish(now, odom, scan, obs, cmd, beep, tracks)
         for outputs in self._outputs:
             outputs.publish(
                 now, scan=scan, odom=odom, tracks=tracks, command=(cmd.v, cmd.omega), beep=beep,
@@ -272,6 +278,7 @@ class Loop:
                 beep=beep, beep_prob=self.beep_prob, goal=self.goal, tracks=tracks,
                 sensor_map=obs.sensor_map, resolution=self.policy.spec.resolution,
             )  # fmt: skip
+            self.recorder.tracks(now, tracks, self._legs(), self.config.pedestrians)
         if self.episodes is not None:
             self._check_episode(now)
         t6 = perf()
@@ -297,8 +304,10 @@ class Loop:
                 if not device.connected:
                     self._note(f"device {device.name} disconnected: {device.detail}")
 
-    def _tracks(self) -> Tracks | None:
+    def _tracks(self, scan: Scan | None, odom: Odometry | None) -> Tracks | None:
         source = self.config.pedestrians
+        if self.laser_people is not None:
+            return self.laser_people.update(scan, odom)
         if source == "sim":
             return self.robot.tracks()
         if source == "zenoh" and self.telemetry is not None:
@@ -344,7 +353,11 @@ class Loop:
         if self.config.print_status is not None:
             self.config.print_status(line)
 
-    def _publish(self, now, odom, scan, obs, cmd: SafeCommand, beep: bool) -> None:
+    def _legs(self) -> np.ndarray | None:
+        frame = None if self.laser_people is None else self.laser_people.frame
+        return None if frame is None else frame.legs.positions
+
+    def _publish(self, now, odom, scan, obs, cmd: SafeCommand, beep: bool, tracks) -> None:
         for event in self.supervisor.pop_events():
             self._event(
                 event.stamp_ns,
@@ -367,6 +380,7 @@ class Loop:
             )
             telemetry.publish_scan(now, scan)
             telemetry.publish_maps(now, obs.sensor_map, obs.ped_map, self.policy.spec.resolution)
+            telemetry.publish_tracks(now, tracks, self._legs(), self.config.pedestrians)
             telemetry.publish_stats(now, self._window_stats)
         printer = self.config.print_status
         if printer is not None and now - self._last_status_ns >= 1e9:

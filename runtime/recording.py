@@ -2,11 +2,12 @@
 
 The drivers' raw bytes reach the recorder through their taps; this adds what the loop saw and
 did each tick: the readings (when new), the command, the beep decision and the safety state
-(decimated like the `state` telemetry) and every event, as JSON messages on `/sli/state` and
-`/sli/events`. In the ROS 2 profile (format 2, what `sli-runtime` writes) it also records, as
-ROS 2 messages: the commanded `/cmd_vel`, `/sli/beep`, the goal on `/goal`, the tracks the
-policy saw on `/sli/people` and `/sli/people_markers`, the sensor map on `/sli/sensor_map`, and
-the laser's mount on `/tf_static` (docs/recording.md lists the topics).
+(decimated like the `state` telemetry), every event, and the tracks it used with the legs they
+came from, as JSON messages on `/sli/state`, `/sli/events` and `/sli/tracks`. In the ROS 2
+profile (format 2, what `sli-runtime` writes) it also records, as ROS 2 messages: the commanded
+`/cmd_vel`, `/sli/beep`, the goal on `/goal`, the tracks the policy saw on `/sli/people` and
+`/sli/people_markers`, the sensor map on `/sli/sensor_map`, and the laser's mount on
+`/tf_static` (docs/recording.md lists the topics).
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ from sli.drivers.base import DeviceStatus, Odometry, SafetyInputs, Scan, Tracks
 from sli.drivers.recording import ReadingsRecorder, Recorder
 from sli.runtime.laser import LaserSettings
 from sli.runtime.telemetry import RateLimiter
+from sli.runtime.telemetry_payloads import tracks_fields
 
 STATE_TOPIC = "/sli/state"
 EVENTS_TOPIC = "/sli/events"
+TRACKS_TOPIC = "/sli/tracks"
 PEOPLE_HZ = 10.0
 MAP_HZ = 2.0
 
@@ -48,6 +51,7 @@ class RunRecorder:
         self._tracks_ns: int | None = None
         self._goal: tuple[float, float, float | None] | None = None
         self._static_written = False
+        self._tracks_stamp: int | None = None
 
     def tick(
         self,
@@ -114,6 +118,15 @@ class RunRecorder:
         if sensor_map is not None and self._maps.due(now_ns):
             grid = msgs.occupancy_grid(sensor_map, resolution, epoch)  # copies the map
             rec.write_ros2(ros2.TOPIC_SENSOR_MAP, now_ns, grid, size=sensor_map.size)
+
+    def tracks(
+        self, now_ns: int, tracks: Tracks | None, legs: np.ndarray | None, source: str
+    ) -> None:
+        """The tracks the loop used, each time they change (a new stamp)."""
+        if tracks is None or tracks.stamp_ns == self._tracks_stamp:
+            return
+        self._tracks_stamp = tracks.stamp_ns
+        self.recorder.write_message(TRACKS_TOPIC, now_ns, tracks_fields(tracks, legs, source))
 
     def event(self, now_ns: int, kind: str, details: dict[str, Any]) -> None:
         self.recorder.write_message(EVENTS_TOPIC, now_ns, {"kind": kind, **details})

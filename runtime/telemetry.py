@@ -34,6 +34,7 @@ from sli.runtime.telemetry_payloads import (
     STATE_SCHEMA,
     STATS_SCHEMA,
     STATUS_SCHEMA,
+    TRACKS_SCHEMA,
     Goal,
     MapsEncoder,
     PayloadError,
@@ -44,6 +45,7 @@ from sli.runtime.telemetry_payloads import (
     parse_goal,
     parse_pedestrians,
     plain_json,
+    tracks_fields,
 )
 
 DEFAULT_STATE_HZ = 30.0
@@ -54,9 +56,11 @@ DEFAULT_STATS_HZ = 1.0
 # short bursts from a person (stop, release, stop), so that input reports a few at once.
 INPUT_EVENTS_HZ = 2.0
 INPUT_EVENT_BURST = {"estop": 5, "goal": 1, "pedestrians": 1}
+DEFAULT_TRACKS_HZ = 10.0
+TRACKS_TOPIC = "pedestrians/tracked"  # the tracks the loop used; the input is `pedestrians`
 
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_.-]+")
-_PUBLISHED = ("state", "scan", "maps", "stats", "events")
+_PUBLISHED = ("state", "scan", "maps", "stats", "events", TRACKS_TOPIC)
 _INPUTS = ("estop", "goal", "pedestrians")
 
 
@@ -188,6 +192,7 @@ class Telemetry:
         self._started_ns = time.monotonic_ns()
         self._version = _package_version()
         self._rates = {"state": state_hz, "scan": scan_hz, "maps": maps_hz, "stats": stats_hz}
+        self._rates[TRACKS_TOPIC] = DEFAULT_TRACKS_HZ
         self.publish_errors = 0
         self._last_stats: dict[str, Any] | None = None
         self._scan_encoder = ScanEncoder()
@@ -260,6 +265,17 @@ class Telemetry:
         return self._put(
             topic, self._scan_encoder.encode(self._header(topic, now_ns, SCAN_SCHEMA), scan)
         )
+
+    def publish_tracks(
+        self, now_ns: int, tracks: Tracks | None, legs: np.ndarray | None, source: str
+    ) -> bool:
+        """Call every tick with the tracks the loop used; publishes at most 10 Hz."""
+        topic = self._topics[TRACKS_TOPIC]
+        if not (topic.matched and topic.limiter.due(now_ns)) or self._closed:
+            return False
+        message = self._header(topic, now_ns, TRACKS_SCHEMA)
+        message.update(tracks_fields(tracks, legs, source))
+        return self._put(topic, dumps_compact(message))
 
     def publish_maps(
         self, now_ns: int, sensor_map: np.ndarray, ped_map: np.ndarray, resolution: float

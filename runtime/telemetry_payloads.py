@@ -27,6 +27,7 @@ MAPS_SCHEMA = f"sli.maps/{SCHEMA_VERSION}"
 STATS_SCHEMA = f"sli.stats/{SCHEMA_VERSION}"
 EVENT_SCHEMA = f"sli.event/{SCHEMA_VERSION}"
 STATUS_SCHEMA = f"sli.status/{SCHEMA_VERSION}"
+TRACKS_SCHEMA = f"sli.tracks/{SCHEMA_VERSION}"
 
 HEADER_KEYS = frozenset({"schema", "robot", "seq", "stamp_ns", "time"})
 
@@ -111,6 +112,26 @@ def encode_state(
     header["distance_to_goal"] = distance
     header["safety"] = {"state": safety, "reasons": list(reasons)}
     return _dumps(header)
+
+
+def tracks_fields(tracks: Tracks | None, legs: np.ndarray | None, source: str) -> dict[str, Any]:
+    """The tracks the loop used (odometry frame) and, from the laser tracker, the legs of the
+    newest scan (laser frame): the body of `sli.tracks/1` and of the `/sli/tracks` records."""
+    people = []
+    if tracks is not None:
+        for i, (x, y), (vx, vy) in zip(
+            tracks.ids.tolist(), tracks.positions.tolist(), tracks.velocities.tolist(), strict=True
+        ):
+            people.append(
+                {"id": i, "x": _num(x, 3), "y": _num(y, 3), "vx": _num(vx, 3), "vy": _num(vy, 3)}
+            )
+    return {
+        "source": source,
+        "frame": "odom",
+        "tracks_stamp_ns": None if tracks is None else tracks.stamp_ns,
+        "tracks": people,
+        "legs": [] if legs is None else [[_num(x, 3), _num(y, 3)] for x, y in legs.tolist()],
+    }
 
 
 class ScanEncoder:

@@ -153,6 +153,8 @@ class World:
         self.history = tracker.History(params, n)
         self.rng_world = rng_world
         self.rng_sensor = rng_sensor
+        # Replaces the simulated tracker's report when set (a laser people tracker under test).
+        self.track_source: Callable[[World], tuple] | None = None
         if self._replay is not None:
             self._sample_replay()
         self.history.push(0.0, self.ped_pos, self.ped_vel, self.ped_active)
@@ -393,21 +395,25 @@ class World:
             legs.append(np.column_stack([lx, ly, np.full(len(pos), p.leg_radius)]))
         return np.concatenate(legs)
 
-    def scan(self, no_return: float = np.nan) -> np.ndarray:
+    def scan(self, no_return: float = np.nan, rng: np.random.Generator | None = None) -> np.ndarray:
         """Laser ranges float32 [laser_beams] from the robot's pose now (`no_return` where a
-        beam has no return within range, NaN where it is too near)."""
+        beam has no return within range, NaN where it is too near), with noise from `rng`
+        (default: the world's sensor generator)."""
         circles = np.concatenate([self.obstacles.circles, self.pedestrian_discs()])
         segments = self.obstacles.segments
-        return self._laser.scan(self.robot[:3], circles, segments, self.rng_sensor, no_return)
+        rng = self.rng_sensor if rng is None else rng
+        return self._laser.scan(self.robot[:3], circles, segments, rng, no_return)
 
-    def robot_scan(self) -> np.ndarray:
+    def robot_scan(self, rng: np.random.Generator | None = None) -> np.ndarray:
         """The scan as the robot reports it (sli.drivers.base.Scan): a beam with no return
         within range is +inf, free space up to the range limit, not NaN (invalid)."""
-        return self.scan(no_return=np.inf)
+        return self.scan(no_return=np.inf, rng=rng)
 
     def tracks(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """Tracker report (stamp s, ids [n], positions [n, 2], velocities [n, 2]) in the
         odometry frame."""
+        if self.track_source is not None:
+            return self.track_source(self)
         stamp, ids, pos, vel = tracker.observe(
             self.params, self.history, self.time, self.ped_ids, self.robot[:2], self.rng_sensor
         )
@@ -444,6 +450,7 @@ class World:
         replayed trajectories) are shared, they never change."""
         other = copy.copy(self)
         other.set_state(self.get_state())
+        other.track_source = copy.deepcopy(self.track_source)  # trackers keep state
         return other
 
 

@@ -10,7 +10,9 @@
 The planner is the learned model (through the runtime's observation builder and onnxruntime
 policy) for every interaction unless --planner expert is given. Beeps are decided as on the
 robot: the runtime's beep arbiter (--beep-threshold, --beep-hysteresis, --beep-interval as in
-`sli-runtime`) and beeps that sound for --beep-duration.
+`sli-runtime`) and beeps that sound for --beep-duration. The planner and the beep rules see the
+simulated tracker's tracks, or with --pedestrians laser those of the robot's laser people
+tracker (`sli.perception`) on the simulated scans, so that a table shows what perception costs.
 
 Prints a Table II style table naming the planner; `--json` writes {"aggregate": ...,
 "episodes": [...], "config": ...}. `--table` evaluates Base, FD(d) for d = 0.5 .. 1.0,
@@ -69,11 +71,20 @@ class UsageError(Exception):
     pass
 
 
+TRACKS = {"sim": "simulated tracker", "laser": "laser people tracker"}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="sli-eval", description=__doc__.split("\n")[0])
     p.add_argument("--planner", choices=PLANNERS, default="model", help="default: model")
     p.add_argument("--model", help=f"ONNX model of the planner (default {DEFAULT_MODEL})")
     p.add_argument("--interaction", default="none", help="none, sli, sli:D, fd:D or fdv:D,V")
+    p.add_argument(
+        "--pedestrians",
+        choices=tuple(TRACKS),
+        default="sim",
+        help="tracks the policy sees: the simulated tracker's or the laser people tracker's",
+    )
     p.add_argument("--table", action="store_true", help="Table II: every method on both scenarios")
     p.add_argument("--scenario", choices=SCENARIOS, default="random")
     p.add_argument("--trajectories", help="ETH/UCY trajectory file for --scenario replay")
@@ -225,6 +236,7 @@ def _config(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -> 
         "seed": args.seed,
         "workers": args.workers,
         "ray": args.ray,
+        "pedestrians": args.pedestrians,
         "beep": asdict(beep),
         "params": {k: _json_value(v) for k, v in asdict(params).items()},
     }
@@ -235,7 +247,15 @@ def _records(args, scenario, params, planner, interaction, beep, name: str) -> l
     records = []
     factory = _planner_factory(planner, args.model if planner == "model" else None)
     for record in evaluate(
-        scenario, args.episodes, args.seed, params, factory, interaction, args.pool, beep
+        scenario,
+        args.episodes,
+        args.seed,
+        params,
+        factory,
+        interaction,
+        args.pool,
+        beep,
+        args.pedestrians,
     ):
         records.append(record)
         bar.update(len(records))
@@ -278,7 +298,7 @@ def run_table(args: argparse.Namespace, params: SimParams, beep: BeepSettings) -
         )
     print(format_table(rows))
     elapsed = time.monotonic() - start
-    print(f"planner: {_planner_name(args.planner, args.model)}")
+    print(f"planner: {_planner_name(args.planner, args.model)}, tracks: {TRACKS[args.pedestrians]}")
     print(f"{len(rows)} x {args.episodes} episodes in {elapsed:.1f} s with {_where(args)}")
     write_frontier(runs, args.plot)
     print(f"frontier: {args.plot}")
@@ -297,7 +317,7 @@ def run(args: argparse.Namespace) -> None:
     elapsed = time.monotonic() - start
     agg = aggregate(records)
     print(format_table([(args.scenario, args.planner, interaction.label(), agg)]))
-    print(f"planner: {_planner_name(args.planner, args.model)}")
+    print(f"planner: {_planner_name(args.planner, args.model)}, tracks: {TRACKS[args.pedestrians]}")
     mode = _replay_mode(args.scenario, params)
     if mode is not None:
         print(f"replay: {mode} ({params.replay_trajectories})")
@@ -313,7 +333,9 @@ def run(args: argparse.Namespace) -> None:
     if args.render or args.animate:
         seed = args.seed + args.render_episode
         planner = _planner_factory(args.planner, args.model)()
-        _, trace = trace_episode(args.scenario, seed, params, planner, interaction, beep)
+        _, trace = trace_episode(
+            args.scenario, seed, params, planner, interaction, beep, args.pedestrians
+        )
         if args.render:
             render_png(trace, args.render)
         if args.animate:

@@ -3,10 +3,12 @@
 A planner is any callable `(world) -> (v, ω, beep_prob | None)`: the privileged expert returns no
 beep probability; a learned model returns its beep head's output. Whether the robot beeps is
 decided as on the robot: the runtime's `BeepArbiter` (threshold with hysteresis for `sli`, the
-FD/FDV rules of `sli.runtime.interaction` on the simulated tracker's report, a minimum interval
-between beep starts) on the world's clock, and each beep start sounds for `duration_s`, as the
-simulated robot of `sli-runtime --robot sim` plays it. A control step counts as beeping when the
-robot sounds at its start, which is when the pedestrians decide how to move.
+FD/FDV rules of `sli.runtime.interaction` on the world's tracks, a minimum interval between beep
+starts) on the world's clock, and each beep start sounds for `duration_s`, as the simulated robot
+of `sli-runtime --robot sim` plays it. A control step counts as beeping when the robot sounds at
+its start, which is when the pedestrians decide how to move. The world's tracks, which the planner
+and the beep rules see, are the simulated tracker's report or (`pedestrians="laser"`) those of the
+laser people tracker on the robot's simulated scans.
 
 Episode i of an evaluation uses seed `base_seed + i`, and each episode depends on its seed only,
 so results do not depend on the number of worker processes.
@@ -127,6 +129,19 @@ def run_world(
     return meter.record(world)
 
 
+def episode_world(scenario_name: str, seed: int, params: SimParams, pedestrians: str) -> World:
+    """The world of one episode; its tracks come from the simulated tracker (`pedestrians`
+    "sim") or from the laser people tracker on the robot's scans ("laser")."""
+    world = make_world(scenario_name, seed, params)
+    if pedestrians == "laser":
+        from sli.drivers.laser_pedestrians import WorldLaserTracks
+
+        world.track_source = WorldLaserTracks(seed)
+    elif pedestrians != "sim":
+        raise ValueError(f"pedestrians must be sim or laser, got {pedestrians!r}")
+    return world
+
+
 def run_episode(
     scenario_name: str,
     seed: int,
@@ -134,9 +149,11 @@ def run_episode(
     planner: Planner,
     interaction: Interaction | str,
     beep: BeepSettings | None = None,
+    pedestrians: str = "sim",
 ) -> EpisodeRecord:
     """One full episode of `scenario_name` with `seed`."""
-    return run_world(make_world(scenario_name, seed, params), planner, interaction, beep=beep)
+    world = episode_world(scenario_name, seed, params, pedestrians)
+    return run_world(world, planner, interaction, beep=beep)
 
 
 def trace_episode(
@@ -146,9 +163,10 @@ def trace_episode(
     planner: Planner,
     interaction: Interaction | str,
     beep: BeepSettings | None = None,
+    pedestrians: str = "sim",
 ) -> tuple[EpisodeRecord, EpisodeTrace]:
     """Like `run_episode`, also returning the step-by-step trace for rendering."""
-    world = make_world(scenario_name, seed, params)
+    world = episode_world(scenario_name, seed, params, pedestrians)
     trace = EpisodeTrace.start(world)
     return run_world(world, planner, interaction, trace, beep), trace
 
@@ -156,14 +174,20 @@ def trace_episode(
 # ----- many episodes, optionally in worker processes or on a Ray cluster -----
 
 
-def _setup(scenario: str, params: SimParams, make_planner, interaction, beep) -> dict:
+def _setup(scenario: str, params: SimParams, make_planner, interaction, beep, peds) -> dict:
     return dict(
-        scenario=scenario, params=params, planner=make_planner(), inter=interaction, beep=beep
+        scenario=scenario,
+        params=params,
+        planner=make_planner(),
+        inter=interaction,
+        beep=beep,
+        peds=peds,
     )
 
 
 def _run_seed(w: dict, seed: int) -> EpisodeRecord:
-    return run_episode(w["scenario"], seed, w["params"], w["planner"], w["inter"], w["beep"])
+    args = (w["scenario"], seed, w["params"], w["planner"], w["inter"], w["beep"], w["peds"])
+    return run_episode(*args)
 
 
 def evaluate(
@@ -175,13 +199,14 @@ def evaluate(
     interaction: Interaction | str,
     workers: int | Workers = 1,
     beep: BeepSettings | None = None,
+    pedestrians: str = "sim",
 ) -> Iterator[EpisodeRecord]:
     """Records of episodes `base_seed + i`, i < `episodes`, in order. `make_planner` builds one
     planner per worker (it must be picklable for more than one worker)."""
     if isinstance(interaction, str):
         interaction = parse_interaction(interaction)
     seeds = range(base_seed, base_seed + episodes)
-    init = (scenario_name, params, make_planner, interaction, beep or BeepSettings())
+    init = (scenario_name, params, make_planner, interaction, beep or BeepSettings(), pedestrians)
     yield from map_ordered(workers, _setup, init, _run_seed, seeds)
 
 

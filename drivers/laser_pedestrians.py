@@ -1,0 +1,65 @@
+"""Pedestrian tracks from the robot's own laser (`--pedestrians laser`): every new scan goes
+through `sli.perception` with the odometry pose of that tick, so the tracks are in the odometry
+frame with the robot's motion taken out.
+
+`LaserPedestrians` serves any robot (its scans and odometry); `WorldLaserTracks` plugs the same
+perception into a simulated world in place of the simulated tracker (`sli-eval --pedestrians
+laser`), on scans with their own noise generator so that the planner's scans stay those of the
+ground-truth run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sli.drivers.base import Odometry, Scan, Tracks
+from sli.perception.pipeline import PeopleFrame, PeoplePerception
+
+
+def _tracks(frame: PeopleFrame, stamp_ns: int) -> Tracks:
+    t = frame.tracks
+    return Tracks(
+        ids=t.ids.astype(np.int64),
+        positions=t.positions.astype(np.float32).reshape(-1, 2),
+        velocities=t.velocities.astype(np.float32).reshape(-1, 2),
+        stamp_ns=stamp_ns,
+    )
+
+
+class LaserPedestrians:
+    def __init__(self, perception: PeoplePerception | None = None) -> None:
+        self.perception = perception or PeoplePerception()
+        self.frame: PeopleFrame | None = None  # the newest result, legs included
+        self._tracks: Tracks | None = None
+        self._scan_stamp: int | None = None
+
+    def update(self, scan: Scan | None, odom: Odometry | None) -> Tracks | None:
+        """Tracks after the newest scan (None before the first scan with odometry)."""
+        if scan is None or odom is None or scan.stamp_ns == self._scan_stamp:
+            return self._tracks
+        self._scan_stamp = scan.stamp_ns
+        self.frame = self.perception.update(
+            scan.ranges, scan.angles, scan.stamp_ns / 1e9, (odom.x, odom.y, odom.yaw)
+        )
+        self._tracks = _tracks(self.frame, scan.stamp_ns)
+        return self._tracks
+
+
+class WorldLaserTracks:
+    """A `World.track_source`: the world's report from the laser people tracker, updated once
+    per world time step."""
+
+    def __init__(self, seed: int) -> None:
+        self.perception = PeoplePerception()
+        self.rng = np.random.default_rng([seed, 0x1E65])
+        self._t = -1
+        self._report: tuple = ()
+
+    def __call__(self, world) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        if world.t != self._t:
+            self._t = world.t
+            ranges = world.robot_scan(self.rng)
+            pose = (float(world.odom[0]), float(world.odom[1]), float(world.odom[2]))
+            t = self.perception.update(ranges, world.laser_angles, world.time, pose).tracks
+            self._report = (t.stamp, t.ids, t.positions, t.velocities)
+        return self._report
