@@ -1,0 +1,76 @@
+"""`--pedestrians laser` in the simulator: the tracks match the simulated pedestrians, the
+runtime records them, and sli-eval runs the policy on them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from sli.drivers.laser_pedestrians import WorldLaserTracks
+from sli.drivers.recording_reader import RecordingReader
+from sli.sim.scenarios import make_world
+from sli.train.evaluate import ExpertPolicy, run_episode
+
+
+def test_laser_tracks_find_the_walking_pedestrians_near_the_robot():
+    world = make_world("random", 3)
+    world.track_source = WorldLaserTracks(3)
+    planner = ExpertPolicy()
+    seen = matched = 0
+    while not world.done:
+        world.step(*planner(world)[:2])
+        _, _, pos, _ = world.tracks()
+        act = world.ped_active
+        gt = world.ped_pos[act][np.hypot(*(world.ped_pos[act] - world.robot[:2]).T) < 3.0]
+        seen += len(gt)
+        if len(pos) and len(gt):
+            d = np.hypot(*(gt[:, None] - pos[None]).transpose(2, 0, 1))
+            matched += int((d.min(1) < 0.3).sum())
+    recall = matched / seen
+    print(f"pedestrians within 3 m tracked within 0.3 m: {recall:.3f} of {seen}")
+    assert seen > 50 and recall >= 0.6  # not all are in line of sight: it measures ~0.8
+
+
+def test_a_world_with_a_laser_source_copies_its_tracker():
+    world = make_world("random", 0)
+    world.track_source = WorldLaserTracks(0)
+    world.step(0.2, 0.0)
+    world.tracks()
+    other = world.copy()
+    assert other.track_source is not world.track_source
+    assert other.track_source.perception.stats.scans == 1
+
+
+def test_sli_eval_laser_runs_the_same_seeds_as_ground_truth():
+    gt = run_episode("random", 5, make_world("random", 5).params, ExpertPolicy(), "fd:1.0")
+    laser = run_episode(
+        "random", 5, make_world("random", 5).params, ExpertPolicy(), "fd:1.0", "laser"
+    )
+    assert gt.outcome and laser.outcome  # both episodes ran to an outcome
+    out = subprocess.run(
+        [sys.executable, "-m", "sli.train.eval_cli", "--interaction", "sli", "--episodes", "2",
+         "--pedestrians", "laser", "--scenario", "circular"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "circular" in out.stdout and "SLI" in out.stdout
+
+
+def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
+    rec = tmp_path / "run.mcap"
+    out = subprocess.run(
+        [sys.executable, "-m", "sli.runtime.cli", "--robot", "sim", "--fast", "--episodes", "1",
+         "--pedestrians", "laser", "--no-telemetry", "--quiet", "--record", str(rec)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    with RecordingReader(rec) as reader:
+        tracks = [json.loads(m.data) for m in reader.messages() if m.channel.topic == "/sli/tracks"]
+    assert len(tracks) > 50
+    assert {t["source"] for t in tracks} == {"laser"} and {t["frame"] for t in tracks} == {"odom"}
+    assert any(t["tracks"] for t in tracks) and any(t["legs"] for t in tracks)
+    stamps = [t["tracks_stamp_ns"] for t in tracks]
+    assert stamps == sorted(set(stamps))  # each scan's tracks once

@@ -1,0 +1,82 @@
+"""The bundled leg classifier on real scans it was not trained on (tests/data/legs_extract.bag:
+30 annotated scans of the held-out positive bag, 30 held-out negative scans), and `sli-track`
+on that bag."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sli.drivers.recording import RecordingWriter
+from sli.perception.classifier import ClassifierError, LegClassifier
+from sli.perception.detector import LegDetector
+from sli.train.leg_data import read_negative_bag, read_positive_bag
+from sli.train.legs import evaluate_real
+
+EXTRACT = Path(__file__).resolve().parents[1] / "data" / "legs_extract.bag"
+TRACK = (sys.executable, "-m", "sli.perception.track_cli")
+
+
+def test_held_out_real_scans_recall_and_false_legs():
+    positive = read_positive_bag(EXTRACT)
+    negative = read_negative_bag(EXTRACT)["/right_scan"]
+    figures = evaluate_real(LegDetector(), positive, negative)
+    print("held-out extract:", figures)
+    assert figures["positive_scans"] == 30 and figures["negative_scans"] == 30
+    assert figures["annotated_legs"] > 30
+    # What the bundled model measures on this extract (the whole held-out set gives 0.43 and
+    # 0.45, short of the 0.9 / 0.3 targets: MODEL_CARD.md); a broken pipeline gives ~0.
+    assert figures["recall"] >= 0.3
+    assert figures["false_legs_per_scan"] <= 1.0
+
+
+def test_a_file_that_is_not_a_classifier_is_refused(tmp_path):
+    bad = tmp_path / "legs.npz"
+    bad.write_bytes(b"not numpy")
+    with pytest.raises(ClassifierError, match="not a leg classifier"):
+        LegClassifier.load(bad)
+
+
+def test_sli_track_writes_one_json_line_per_scan():
+    out = subprocess.run(
+        [*TRACK, str(EXTRACT), "--topic", "/training_scan"], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert len(lines) == 30
+    assert all(set(line) == {"t", "legs", "people"} for line in lines)
+    assert sum(len(line["legs"]) for line in lines) > 10
+    assert lines[1]["t"] > lines[0]["t"]
+    people = [p for line in lines for p in line["people"]]
+    assert people and set(people[0]) == {"id", "x", "y", "vx", "vy"}
+
+
+def test_sli_track_summary_counts_scans():
+    out = subprocess.run(
+        [*TRACK, str(EXTRACT), "--topic", "/right_scan", "--summary"],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["scans"] == 30 and summary["scans_with_odometry"] == 0
+    assert summary["dropped_clusters"] == 0 and "median" in summary["scan_ms"]
+
+
+def test_sli_track_names_the_topics_when_it_must_choose_or_finds_none(tmp_path):
+    out = subprocess.run([*TRACK, str(EXTRACT)], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "/right_scan, /training_scan" in out.stderr
+    no_scan = tmp_path / "odom_only.mcap"
+    writer = RecordingWriter(no_scan)
+    writer.write("/sli/events", 1, b'{"kind": "test"}')
+    writer.close()
+    out = subprocess.run([*TRACK, str(no_scan)], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "(it has /sli/events)" in out.stderr
+    out = subprocess.run([*TRACK, str(tmp_path / "missing.bag")], capture_output=True, text=True)
+    assert out.returncode == 2 and "no such file" in out.stderr
