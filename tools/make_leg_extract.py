@@ -1,4 +1,4 @@
-"""Write tests/data/legs_extract.bag: a few real scans of the held-out leg recordings.
+"""Write tests/data/real/laser/legs/extract.bag: a few real scans of the held-out leg recordings.
 
 The first POSITIVE scans of positive_7_extracted.bag (with their /leg_cluster_positions) and the
 last NEGATIVE scans of /right_scan in negative_2.bag (the held-out part), messages copied as
@@ -16,7 +16,7 @@ from rosbags.rosbag1 import Reader, Writer
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("SLI_SHARED_DATA", ROOT / ".." / "shared" / "data"))
-OUT = ROOT / "tests" / "data" / "legs_extract.bag"
+OUT = ROOT / "tests" / "data" / "real" / "laser" / "legs" / "extract.bag"
 POSITIVE, NEGATIVE = 30, 30
 
 

@@ -1,4 +1,4 @@
-"""The bundled leg classifier on real scans it was not trained on (tests/data/legs_extract.bag:
+"""The bundled leg classifier on real scans it was not trained on (real/laser/legs/extract.bag:
 30 annotated scans of the held-out positive bag, 30 held-out negative scans), and `sli-track`
 on that bag."""
 
@@ -17,19 +17,23 @@ from sli.perception.detector import LegDetector
 from sli.train.leg_data import read_negative_bag, read_positive_bag
 from sli.train.legs import evaluate_real
 
-EXTRACT = Path(__file__).resolve().parents[1] / "data" / "legs_extract.bag"
 TRACK = (sys.executable, "-m", "sli.perception.track_cli")
 
 
-def test_held_out_real_scans_recall_and_false_legs():
-    positive = read_positive_bag(EXTRACT)
-    negative = read_negative_bag(EXTRACT)["/right_scan"]
+@pytest.fixture(scope="module")
+def extract(real_data: Path) -> Path:
+    return real_data / "laser" / "legs" / "extract.bag"
+
+
+def test_held_out_real_scans_recall_and_false_legs(extract):
+    positive = read_positive_bag(extract)
+    negative = read_negative_bag(extract)["/right_scan"]
     figures = evaluate_real(LegDetector(), positive, negative)
     print("held-out extract:", figures)
     assert figures["positive_scans"] == 30 and figures["negative_scans"] == 30
     assert figures["annotated_legs"] > 30
-    # What the bundled model measures on this extract (the whole held-out set gives 0.43 and
-    # 0.45, short of the 0.9 / 0.3 targets: MODEL_CARD.md); a broken pipeline gives ~0.
+    # Bounds below what the bundled model measures on this extract (the whole held-out set gives
+    # 0.43 and 0.45, short of the 0.9 / 0.3 targets: docs/perception.md); a broken pipeline ~0.
     assert figures["recall"] >= 0.3
     assert figures["false_legs_per_scan"] <= 1.0
 
@@ -41,9 +45,9 @@ def test_a_file_that_is_not_a_classifier_is_refused(tmp_path):
         LegClassifier.load(bad)
 
 
-def test_sli_track_writes_one_json_line_per_scan():
+def test_sli_track_writes_one_json_line_per_scan(extract):
     out = subprocess.run(
-        [*TRACK, str(EXTRACT), "--topic", "/training_scan"], capture_output=True, text=True
+        [*TRACK, str(extract), "--topic", "/training_scan"], capture_output=True, text=True
     )
     assert out.returncode == 0, out.stderr
     lines = [json.loads(line) for line in out.stdout.splitlines()]
@@ -55,9 +59,9 @@ def test_sli_track_writes_one_json_line_per_scan():
     assert people and set(people[0]) == {"id", "x", "y", "vx", "vy"}
 
 
-def test_sli_track_summary_counts_scans():
+def test_sli_track_summary_counts_scans(extract):
     out = subprocess.run(
-        [*TRACK, str(EXTRACT), "--topic", "/right_scan", "--summary"],
+        [*TRACK, str(extract), "--topic", "/right_scan", "--summary"],
         capture_output=True,
         text=True,
     )
@@ -67,8 +71,8 @@ def test_sli_track_summary_counts_scans():
     assert summary["dropped_clusters"] == 0 and "median" in summary["scan_ms"]
 
 
-def test_sli_track_names_the_topics_when_it_must_choose_or_finds_none(tmp_path):
-    out = subprocess.run([*TRACK, str(EXTRACT)], capture_output=True, text=True)
+def test_sli_track_names_the_topics_when_it_must_choose_or_finds_none(extract, tmp_path):
+    out = subprocess.run([*TRACK, str(extract)], capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "/right_scan, /training_scan" in out.stderr
     no_scan = tmp_path / "odom_only.mcap"

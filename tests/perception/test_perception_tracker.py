@@ -62,8 +62,8 @@ def test_a_standing_person_stays_put_in_the_odometry_frame_while_the_robot_turns
     params = SimParams()
     world = custom_world((0.0, 0.0, 0.0), (9.0, 0.0), obstacles=Obstacles(), params=params)
     person = np.array([2.5, 1.0])
-    half = params.leg_spacing / 2
-    legs = np.array([[*person + (0, half), 0.08], [*person - (0, half), 0.08]])
+    offset = np.array([0.0, params.leg_spacing / 2])
+    legs = np.array([[*(person + offset), 0.08], [*(person - offset), 0.08]])
     # A plain width rule (clusters narrower than 0.5 m are legs) keeps the learned model out
     # of what this test is about: the motion compensation.
     weights = np.zeros((len(FEATURE_NAMES), 1))
