@@ -110,7 +110,7 @@ def import_ros_bag(
         reader = AnyReader([path], default_typestore=store)
         reader.open()
     except Exception as e:  # rosbags raises its own errors, and struct/OS errors, on bad files
-        raise ImportFailed(f"{path} is not a readable {kind} bag: {_reason(e)}") from None
+        raise ImportFailed(f"{path} is not a readable {kind} bag: {error_line(e)}") from None
     try:
         scans = [c for c in reader.connections if c.msgtype in LASER_SCAN_TYPES]
         topics = sorted({c.topic for c in scans})
@@ -129,14 +129,14 @@ def import_ros_bag(
         def fill(writer: RecordingWriter, report: ImportReport) -> None:
             try:
                 for conn, bag_ns, raw in reader.messages(connections=chosen):
-                    scan = _scan_from_ros(reader.deserialize(raw, conn.msgtype), bag_ns)
+                    scan = scan_from_ros(reader.deserialize(raw, conn.msgtype), bag_ns)
                     writer.write_scan(scan, log_time_ns=bag_ns)
                     report.scans += 1
                     report.beams = max(report.beams, len(scan.ranges))
             except ImportFailed:
                 raise
             except Exception as e:
-                raise ImportFailed(f"{path}: damaged message on {topic}: {_reason(e)}") from None
+                raise ImportFailed(f"{path}: damaged message on {topic}: {error_line(e)}") from None
             if report.scans == 0:
                 raise ImportFailed(f"{path}: topic {topic} holds no messages")
 
@@ -145,7 +145,8 @@ def import_ros_bag(
         reader.close()
 
 
-def _scan_from_ros(msg: object, bag_ns: int) -> Scan:
+def scan_from_ros(msg: object, bag_ns: int) -> Scan:
+    """A deserialized sensor_msgs/LaserScan as a Scan (stamped `bag_ns` when its header is 0)."""
     ranges = np.asarray(msg.ranges, dtype=np.float32).copy()  # type: ignore[attr-defined]
     n = len(ranges)
     lo, hi = float(msg.range_min), float(msg.range_max)  # type: ignore[attr-defined]
@@ -163,7 +164,8 @@ def _scan_from_ros(msg: object, bag_ns: int) -> Scan:
     return Scan(ranges, angles, stamp_ns or bag_ns, lo, hi)
 
 
-def _reason(e: BaseException) -> str:
+def error_line(e: BaseException) -> str:
+    """The first line of an exception's message, for a one-line report."""
     text = str(e).strip().splitlines()
     return text[0] if text else type(e).__name__
 
@@ -178,6 +180,11 @@ class CarmenScan:
     odom: tuple[float, float, float]  # odometry x, y, θ
     stamp_s: float  # ts
     logger_s: float  # logger_ts
+
+
+def carmen_angles(beams: int) -> np.ndarray:
+    """Beam angles float32 [beams] of a FLASER record."""
+    return (-0.5 * CARMEN_FOV + (CARMEN_FOV / beams) * np.arange(beams)).astype(np.float32)
 
 
 def read_carmen(
@@ -199,7 +206,7 @@ def read_carmen(
                     continue
                 yield _flaser(words, number, path, max_range_m)
     except (OSError, EOFError, UnicodeDecodeError, gzip.BadGzipFile) as e:
-        raise ImportFailed(f"{path} cannot be read as a CARMEN log: {_reason(e)}") from None
+        raise ImportFailed(f"{path} cannot be read as a CARMEN log: {error_line(e)}") from None
 
 
 def _flaser(words: list[str], number: int, path: Path, max_range_m: float) -> CarmenScan:
@@ -244,8 +251,7 @@ def import_carmen(
             if isinstance(record, str):
                 report.skipped[record] = report.skipped.get(record, 0) + 1
                 continue
-            n = len(record.ranges)
-            angles = (-0.5 * CARMEN_FOV + (CARMEN_FOV / n) * np.arange(n)).astype(np.float32)
+            angles = carmen_angles(len(record.ranges))
             stamp_ns = round(record.stamp_s * 1e9)
             log_ns = max(round(record.logger_s * 1e9), stamp_ns)
             scan = Scan(record.ranges, angles, stamp_ns, 0.0, max_range_m)
@@ -255,7 +261,7 @@ def import_carmen(
             previous = odom
             report.scans += 1
             report.odometry += 1
-            report.beams = max(report.beams, n)
+            report.beams = max(report.beams, len(record.ranges))
         if report.scans == 0:
             raise ImportFailed(f"{path} has no FLASER lines")
 

@@ -9,7 +9,8 @@ in the laser frame, people in the odometry frame when the file has odometry (a R
 nav_msgs/Odometry topic, the CARMEN odometry, our `/odom`), else in the laser frame.
 `--summary` prints one JSON object with counts and per-scan timing instead.
 
-Bad input (a missing or unreadable file, no scan topic): one line on stderr, exit status 2.
+Bad input (a missing, unreadable or damaged file, no scan topic, a bad --classifier): one line
+on stderr naming what the file has where that helps, exit status 2.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ from sli.perception.pipeline import PeoplePerception
 
 Pose = tuple[float, float, float]
 ScanItem = tuple[float, np.ndarray, np.ndarray, Pose | None]
-SCAN_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/LaserScan")
 ODOM_TYPES = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 
 
@@ -49,45 +49,56 @@ def read_ros(path: Path, topic: str | None) -> Iterator[ScanItem]:
         raise TrackError(
             "reading ROS bags needs the rosbags package (pip install rosbags)"
         ) from None
+    from sli.drivers.importers import LASER_SCAN_TYPES, error_line, scan_from_ros
+
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC))
         reader.open()
     except Exception as exc:  # rosbags raises its own errors, and OS errors, on bad files
-        raise TrackError(f"{path} is not a readable ROS bag: {exc}") from None
+        raise TrackError(f"{path} is not a readable ROS bag: {error_line(exc)}") from None
     try:
-        scans = sorted({c.topic for c in reader.connections if c.msgtype in SCAN_TYPES})
+        scans = sorted({c.topic for c in reader.connections if c.msgtype in LASER_SCAN_TYPES})
         topic = _pick(path, topic, scans, sorted({c.topic for c in reader.connections}))
         odoms = sorted({c.topic for c in reader.connections if c.msgtype in ODOM_TYPES})
         wanted = [c for c in reader.connections if c.topic == topic or c.topic in odoms[:1]]
         pose: Pose | None = None
-        for conn, bag_ns, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic != topic:
-                p = msg.pose.pose
-                pose = (p.position.x, p.position.y, _yaw(p.orientation))
-                continue
-            r = np.asarray(msg.ranges, np.float32).copy()
-            with np.errstate(invalid="ignore"):
-                r[(r < msg.range_min) | (r > msg.range_max)] = np.nan
-            a = (msg.angle_min + msg.angle_increment * np.arange(len(r))).astype(np.float32)
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            yield (stamp or bag_ns * 1e-9), r, a, pose
+        messages = reader.messages(connections=wanted)
+        while True:
+            try:
+                conn, bag_ns, raw = next(messages)
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic != topic:
+                    p = msg.pose.pose
+                    pose = (p.position.x, p.position.y, _yaw(p.orientation))
+                    continue
+                scan = scan_from_ros(msg, bag_ns)
+            except StopIteration:
+                break
+            except Exception as exc:  # a damaged chunk or message, whatever rosbags makes of it
+                raise TrackError(f"{path}: damaged message: {error_line(exc)}") from None
+            yield scan.stamp_ns * 1e-9, scan.ranges, scan.angles, pose
     finally:
         reader.close()
 
 
 def read_carmen_log(path: Path) -> Iterator[ScanItem]:
-    from sli.drivers.importers import CARMEN_FOV, ImportFailed, read_carmen
+    from sli.drivers.importers import ImportFailed, carmen_angles, read_carmen
 
+    others: set[str] = set()
+    scans = 0
     try:
         for record in read_carmen(path):
             if isinstance(record, str):
+                others.add(record)
                 continue
-            n = len(record.ranges)
-            angles = (-0.5 * CARMEN_FOV + (CARMEN_FOV / n) * np.arange(n)).astype(np.float32)
+            scans += 1
+            angles = carmen_angles(len(record.ranges))
             yield record.stamp_s, record.ranges, angles, record.odom
     except ImportFailed as exc:
         raise TrackError(str(exc)) from None
+    if not scans:
+        kinds = ", ".join(sorted(others)) or "no records"
+        raise TrackError(f"{path} has no laser scans (FLASER records); it has {kinds}")
 
 
 def read_mcap(path: Path, topic: str | None) -> Iterator[ScanItem]:

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sli.drivers.importers import LASER_SCAN_TYPES, scan_from_ros
 from sli.perception.features import centroids, cluster_features
 from sli.perception.segmentation import Segmenter
 
 LABEL_MATCH_M = 0.15  # an annotated leg and a cluster centroid this close are the same leg
-SCAN_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/LaserScan")
 
 
 @dataclass(frozen=True)
@@ -31,14 +31,6 @@ class AnnotatedScan:
     ranges: np.ndarray  # float32 [n], NaN invalid, +inf no return
     angles: np.ndarray  # float32 [n]
     legs: np.ndarray  # [k, 2] annotated leg positions, laser frame (empty: a negative scan)
-
-
-def _ranges(msg) -> tuple[np.ndarray, np.ndarray]:
-    r = np.asarray(msg.ranges, np.float32).copy()
-    with np.errstate(invalid="ignore"):
-        r[(r < msg.range_min) | (r > msg.range_max)] = np.nan
-    a = (msg.angle_min + msg.angle_increment * np.arange(len(r))).astype(np.float32)
-    return r, a
 
 
 def read_positive_bag(path: Path) -> list[AnnotatedScan]:
@@ -51,12 +43,13 @@ def read_positive_bag(path: Path) -> list[AnnotatedScan]:
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
         topics = ("/training_scan", "/leg_cluster_positions")
         wanted = [c for c in reader.connections if c.topic in topics]
-        for conn, _, raw in reader.messages(connections=wanted):
+        for conn, bag_ns, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/leg_cluster_positions":
                 pending = np.array([[p.position.x, p.position.y] for p in msg.poses]).reshape(-1, 2)
             elif pending is not None:
-                out.append(AnnotatedScan(*_ranges(msg), pending))
+                scan = scan_from_ros(msg, bag_ns)
+                out.append(AnnotatedScan(scan.ranges, scan.angles, pending))
                 pending = None
     return out
 
@@ -68,10 +61,11 @@ def read_negative_bag(path: Path) -> dict[str, list[AnnotatedScan]]:
 
     out: dict[str, list[AnnotatedScan]] = {}
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
-        wanted = [c for c in reader.connections if c.msgtype in SCAN_TYPES]
-        for conn, _, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, conn.msgtype)
-            out.setdefault(conn.topic, []).append(AnnotatedScan(*_ranges(msg), np.zeros((0, 2))))
+        wanted = [c for c in reader.connections if c.msgtype in LASER_SCAN_TYPES]
+        for conn, bag_ns, raw in reader.messages(connections=wanted):
+            scan = scan_from_ros(reader.deserialize(raw, conn.msgtype), bag_ns)
+            legs = np.zeros((0, 2))
+            out.setdefault(conn.topic, []).append(AnnotatedScan(scan.ranges, scan.angles, legs))
     return out
 
 
