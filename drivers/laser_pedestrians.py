@@ -28,13 +28,15 @@ def _tracks(frame: PeopleFrame, stamp_ns: int) -> Tracks:
 
 class LaserPedestrians:
     def __init__(self, perception: PeoplePerception | None = None) -> None:
-        self.perception = perception or PeoplePerception()
+        self.perception = perception or PeoplePerception(keep_timings=0)
         self.frame: PeopleFrame | None = None  # the newest result, legs included
+        self.scan_ns: int | None = None  # what the last call's new scan cost (None: no new scan)
         self._tracks: Tracks | None = None
         self._scan_stamp: int | None = None
 
     def update(self, scan: Scan | None, odom: Odometry | None) -> Tracks | None:
         """Tracks after the newest scan (None before the first scan with odometry)."""
+        self.scan_ns = None
         if scan is None or odom is None or scan.stamp_ns == self._scan_stamp:
             return self._tracks
         self._scan_stamp = scan.stamp_ns
@@ -42,6 +44,7 @@ class LaserPedestrians:
             scan.ranges, scan.angles, scan.stamp_ns / 1e9, (odom.x, odom.y, odom.yaw)
         )
         self._tracks = _tracks(self.frame, scan.stamp_ns)
+        self.scan_ns = self.perception.last_scan_ns
         return self._tracks
 
 
@@ -50,7 +53,7 @@ class WorldLaserTracks:
     per world time step."""
 
     def __init__(self, seed: int) -> None:
-        self.perception = PeoplePerception()
+        self.perception = PeoplePerception(keep_timings=0)
         self.rng = np.random.default_rng([seed, 0x1E65])
         self._t = -1
         self._report: tuple = ()

@@ -33,13 +33,16 @@ class PerceptionStats:
     tracks_born: int = 0
     scan_ms: list[float] = field(default_factory=list, repr=False)
 
+    def counts(self) -> dict[str, int]:
+        return {k: v for k, v in self.__dict__.items() if k != "scan_ms"}
+
     def summary(self) -> dict:
+        """The counts and the median and p99 of the kept per-scan times (ms)."""
         ms = np.asarray(self.scan_ms)
         timing = {}
         if len(ms):
             timing = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
-        counts = {k: v for k, v in self.__dict__.items() if k != "scan_ms"}
-        return {**counts, "scan_ms": timing}
+        return {**self.counts(), "scan_ms": timing}
 
 
 @dataclass(frozen=True)
@@ -58,10 +61,13 @@ class PeoplePerception:
         max_pair: float = DEFAULT_MAX_PAIR_M,
         keep_timings: int = 100_000,
     ) -> None:
+        """`keep_timings`: how many per-scan times `stats.scan_ms` keeps (0: none; the robot
+        loop keeps its own histogram)."""
         self.detector = detector or LegDetector()
         self.tracker = PersonTracker(tracker)
         self.max_pair = max_pair
         self.stats = PerceptionStats()
+        self.last_scan_ns = 0  # what the newest scan cost
         self._keep_timings = keep_timings
 
     def update(
@@ -89,6 +95,7 @@ class PeoplePerception:
         s.legs += len(legs.positions)
         s.people += len(people)
         s.tracks_born = self.tracker.births
+        self.last_scan_ns = time.perf_counter_ns() - start
         if len(s.scan_ms) < self._keep_timings:
-            s.scan_ms.append((time.perf_counter_ns() - start) / 1e6)
+            s.scan_ms.append(self.last_scan_ns / 1e6)
         return PeopleFrame(legs, report)

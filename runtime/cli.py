@@ -377,6 +377,13 @@ def summary(report: LoopReport) -> str:
         lines.append(
             "period jitter ms: median {median} p99 {p99}".format(**report.period_jitter_ms)
         )
+    if report.perception:
+        p, scan = report.perception, report.perception["scan"]
+        lines.append(
+            f"laser people: {p['scans']} scans, {p['legs']} legs, {p['tracks_born']} tracks "
+            f"born, {p['capped_scans']} scans over the cluster cap; per scan ms: median "
+            f"{scan['median_ms']} p99 {scan['p99_ms']}"
+        )
     if report.episodes:
         outcomes: dict[str, int] = {}
         for episode in report.episodes:

@@ -111,6 +111,7 @@ class LoopReport:
     episodes: list[EpisodeResult] = field(default_factory=list)
     stop_reasons: dict[str, int] = field(default_factory=dict)
     peak_rss_mb: float = 0.0
+    perception: dict[str, Any] = field(default_factory=dict)  # --pedestrians laser: counts, cost
     torch_imported: bool = False  # must stay False: the robot runs without torch
 
 
@@ -169,6 +170,9 @@ class Loop:
             from sli.drivers.laser_pedestrians import LaserPedestrians
 
             self.laser_people = LaserPedestrians()
+        # Per-scan cost of the laser people tracker (inside the read stage): whole run, window.
+        self.perceive_hist = LatencyHistogram()
+        self.window_perceive = LatencyHistogram()
 
     # -- control --------------------------------------------------------------------------
 
@@ -306,8 +310,13 @@ class Loop:
 
     def _tracks(self, scan: Scan | None, odom: Odometry | None) -> Tracks | None:
         source = self.config.pedestrians
-        if self.laser_people is not None:
-            return self.laser_people.update(scan, odom)
+        people = self.laser_people
+        if people is not None:
+            tracks = people.update(scan, odom)
+            if people.scan_ns is not None:
+                self.perceive_hist.record(people.scan_ns)
+                self.window_perceive.record(people.scan_ns)
+            return tracks
         if source == "sim":
             return self.robot.tracks()
         if source == "zenoh" and self.telemetry is not None:
@@ -436,9 +445,16 @@ class Loop:
             "stages": {name: window[name].summary() for name in STAGES},
             "tick": window["tick"].summary(),
         }
-        for hist in window.values():
+        if self.laser_people is not None:
+            stats["perception"] = self._perception_stats(self.window_perceive)
+        for hist in (*window.values(), self.window_perceive):
             hist.reset()
         return stats
+
+    def _perception_stats(self, scan_hist: LatencyHistogram) -> dict[str, Any]:
+        """The laser people tracker's counts since the start (clusters beyond the segmentation
+        cap included) and the cost per scan that `scan_hist` holds."""
+        return {**self.laser_people.perception.stats.counts(), "scan": scan_hist.summary()}
 
     def status_line(self, odom: Odometry | None) -> str:
         distance = (
@@ -463,6 +479,8 @@ class Loop:
         if len(periods):
             report.period_jitter_ms = _percentiles(np.abs(periods - self.period_ns / 1e6))
         report.stop_reasons = dict(self._stop_counts)
+        if self.laser_people is not None:
+            report.perception = self._perception_stats(self.perceive_hist)
         report.peak_rss_mb = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         report.torch_imported = "torch" in sys.modules
         return report

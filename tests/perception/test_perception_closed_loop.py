@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from sli.drivers.laser_pedestrians import WorldLaserTracks
 from sli.drivers.recording_reader import RecordingReader
@@ -44,29 +45,34 @@ def test_a_world_with_a_laser_source_copies_its_tracker():
     assert other.track_source.perception.stats.scans == 1
 
 
-def test_sli_eval_laser_runs_the_same_seeds_as_ground_truth():
-    gt = run_episode("random", 5, make_world("random", 5).params, ExpertPolicy(), "fd:1.0")
-    laser = run_episode(
-        "random", 5, make_world("random", 5).params, ExpertPolicy(), "fd:1.0", "laser"
-    )
-    assert gt.outcome and laser.outcome  # both episodes ran to an outcome
+def test_sli_eval_laser_runs_the_policy_and_its_beeps_on_laser_tracks(tmp_path):
+    params = make_world("random", 5).params
+    laser = run_episode("random", 5, params, ExpertPolicy(), "fd:1.0", pedestrians="laser")
+    assert laser.outcome  # the episode ran to an outcome on laser tracks
+    with pytest.raises(ValueError, match="sim or laser"):
+        run_episode("random", 5, params, ExpertPolicy(), "fd:1.0", pedestrians="radar")
+    results = tmp_path / "eval.json"
     out = subprocess.run(
         [sys.executable, "-m", "sli.train.eval_cli", "--interaction", "sli", "--episodes", "2",
-         "--pedestrians", "laser", "--scenario", "circular"],
+         "--pedestrians", "laser", "--scenario", "circular", "--json", str(results)],
         capture_output=True, text=True,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
-    assert "circular" in out.stdout and "SLI" in out.stdout
+    assert "circular" in out.stdout and "tracks: laser people tracker" in out.stdout
+    document = json.loads(results.read_text())
+    assert document["config"]["pedestrians"] == "laser" and len(document["episodes"]) == 2
 
 
 def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
-    rec = tmp_path / "run.mcap"
+    rec, stats = tmp_path / "run.mcap", tmp_path / "stats.json"
     out = subprocess.run(
         [sys.executable, "-m", "sli.runtime.cli", "--robot", "sim", "--fast", "--episodes", "1",
-         "--pedestrians", "laser", "--no-telemetry", "--quiet", "--record", str(rec)],
+         "--pedestrians", "laser", "--no-telemetry", "--record", str(rec),
+         "--stats-json", str(stats)],
         capture_output=True, text=True,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
+    assert "laser people:" in out.stdout  # the summary line
     with RecordingReader(rec) as reader:
         tracks = [json.loads(m.data) for m in reader.messages() if m.channel.topic == "/sli/tracks"]
     assert len(tracks) > 50
@@ -74,3 +80,6 @@ def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
     assert any(t["tracks"] for t in tracks) and any(t["legs"] for t in tracks)
     stamps = [t["tracks_stamp_ns"] for t in tracks]
     assert stamps == sorted(set(stamps))  # each scan's tracks once
+    perception = json.loads(stats.read_text())["perception"]
+    assert perception["scans"] == perception["scan"]["count"] >= len(tracks)
+    assert perception["legs"] > 0 and perception["dropped_clusters"] == 0

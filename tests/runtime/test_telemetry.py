@@ -13,7 +13,7 @@ import pytest
 import zenoh
 from zenoh_loopback import Collector, connected, listening, loopback_endpoint, wait_for
 
-from sli.drivers.base import Odometry, Scan
+from sli.drivers.base import Odometry, Scan, Tracks
 from sli.runtime.telemetry import RateLimiter, Telemetry, check_robot_id
 from sli.runtime.telemetry_payloads import decode_maps, decode_scan
 from sli.runtime.zenoh_session import ZenohOptions, open_session
@@ -206,6 +206,33 @@ def test_maps_round_trip_as_float16(link):
     decoded = decode_maps(message)
     assert np.allclose(decoded[0], sensor[0, 0], atol=1e-3)
     assert np.allclose(decoded[1:], peds[0], atol=2e-3)
+
+
+def test_tracks_and_legs_published_at_most_10hz(link):
+    robot, operator = link
+    tracks = Tracks(
+        ids=np.array([3, 8]),
+        positions=np.array([[1.0, 2.0], [-0.5, 4.25]], np.float32),
+        velocities=np.array([[0.5, -0.125], [0.0, 1.0]], np.float32),
+        stamp_ns=77,
+    )
+    legs = np.array([[1.1, 2.0], [0.9, 2.0]])
+    with Telemetry(robot, ROBOT) as tel:
+        tracked, _sub = subscribe(operator, tel, "pedestrians/tracked")
+        now = time.monotonic_ns()
+        sent = [tel.publish_tracks(now + i * PERIOD_60HZ, tracks, legs, "laser") for i in range(7)]
+        assert sent == [True] + [False] * 5 + [True]  # 10 Hz on a 60 Hz loop
+        assert tel.publish_tracks(now + 12 * PERIOD_60HZ, None, None, "zenoh")
+        assert wait_for(lambda: len(tracked.messages) == 3)
+    first, _, none = tracked.messages
+    assert first["schema"] == "sli.tracks/1" and first["source"] == "laser"
+    assert first["frame"] == "odom" and first["tracks_stamp_ns"] == 77
+    assert first["tracks"] == [
+        {"id": 3, "x": 1.0, "y": 2.0, "vx": 0.5, "vy": -0.125},
+        {"id": 8, "x": -0.5, "y": 4.25, "vx": 0.0, "vy": 1.0},
+    ]
+    assert first["legs"] == [[1.1, 2.0], [0.9, 2.0]]
+    assert none["tracks"] == [] and none["legs"] == [] and none["tracks_stamp_ns"] is None
 
 
 def test_stats_once_per_period_made_only_when_due_and_kept_for_status(link):
