@@ -145,6 +145,11 @@ class DigitalTwin:
             x, y, yaw = (float(a) for a in self.world.robot[:3])
         return x, y, yaw
 
+    def pedestrians(self) -> np.ndarray:
+        """Positions [n, 2] of the pedestrians in the world now (world frame)."""
+        with self._lock:
+            return self.world.ped_pos[self.world.ped_active].copy()
+
     # ----- the emulators' callbacks (each on its emulator's thread) -----
 
     def _move(self, v: float, omega: float, dt: float) -> tuple[float, float]:

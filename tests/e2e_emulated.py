@@ -18,6 +18,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import zenoh
 from zenoh_loopback import connected, loopback_endpoint
 
@@ -67,6 +68,8 @@ class Run:
     proc: subprocess.Popen
     events: list[dict]
     states: list[dict]
+    # sli.tracks/1 messages, each with the twin's pedestrians and robot pose when it arrived
+    tracked: list[tuple[dict, np.ndarray, tuple[float, float, float]]]
 
     # ----- what the base received -----
 
@@ -113,16 +116,20 @@ class Run:
 
 
 @contextmanager
-def runtime_on_twin(twin: DigitalTwin, *extra: str, goal: str = "15,0") -> Iterator[Run]:
+def runtime_on_twin(
+    twin: DigitalTwin, *extra: str, goal: str = "15,0", pedestrians: str | None = "none"
+) -> Iterator[Run]:
     """Start the twin, then `sli-runtime --robot kobuki` on its ports with telemetry to this
-    process; the process is killed at the end if the test did not terminate it."""
+    process (`pedestrians` None: without the flag, the robot's default); the process is killed
+    at the end if the test did not terminate it."""
+    flags = [] if pedestrians is None else ["--pedestrians", pedestrians]
     endpoint = loopback_endpoint()
     with ExitStack() as stack:
         stack.enter_context(twin)
         kobuki_port, hokuyo_port = twin.ports
         proc = subprocess.Popen(
             [*RUNTIME, "--robot", "kobuki", "--kobuki-port", kobuki_port,
-             "--hokuyo-port", hokuyo_port, "--pedestrians", "none", "--goal", goal,
+             "--hokuyo-port", hokuyo_port, *flags, "--goal", goal,
              "--robot-id", ROBOT_ID, "--no-multicast", "--listen", endpoint, "--quiet", *extra],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -130,10 +137,17 @@ def runtime_on_twin(twin: DigitalTwin, *extra: str, goal: str = "15,0") -> Itera
         )  # fmt: skip
         stack.callback(_kill, proc)
         session = stack.enter_context(connected(endpoint))
-        run = Run(twin, proc, [], [])
+        run = Run(twin, proc, [], [], [])
         for topic, sink in (("events", run.events), ("state", run.states)):
             sub = session.declare_subscriber(f"sli/{ROBOT_ID}/{topic}", _appender(sink))
             stack.callback(sub.undeclare)
+
+        def tracked(sample: zenoh.Sample) -> None:
+            message = json.loads(bytes(sample.payload.to_bytes()))
+            run.tracked.append((message, twin.pedestrians(), twin.pose()))
+
+        sub = session.declare_subscriber(f"sli/{ROBOT_ID}/pedestrians/tracked", tracked)
+        stack.callback(sub.undeclare)
         # Telemetry is only sent once the runtime sees a matching subscriber: wait for that,
         # so that no event of the test is lost.
         wait_for(lambda: len(run.states) >= 3, 20, "the runtime's first state messages")
