@@ -21,7 +21,9 @@ FIRST_PARTY: dict[str, set[str]] = {
     "spec": set(),
     "options": set(),
     "runtime": {"drivers"},  # the simulator only through drivers
-    "drivers": {"sim"},
+    "drivers": {"sim", "perception"},  # the laser tracker as a track source
+    # sli-track reads scans from bags, logs and recordings with the drivers' readers.
+    "perception": {"drivers.importers", "drivers.recording_format", "drivers.recording_reader"},
     "sim": set(),
     "models": set(),
     # Calibration replays recordings and simulated episodes; the int8 gate drives sli-eval's
@@ -41,6 +43,9 @@ FIRST_PARTY: dict[str, set[str]] = {
     "train": {
         "models",
         "sim",
+        "perception",
+        "drivers.importers",  # sli-train legs reads the annotated bags
+        "drivers.laser_pedestrians",  # sli-eval --pedestrians laser
         "runtime.observation",
         "runtime.policy",
         "runtime.interaction",
@@ -53,9 +58,10 @@ THIRD_PARTY: dict[str, set[str]] = {
     "runtime": {"numpy", "cv2", "onnxruntime", "zenoh", "foxglove"},
     "drivers": {"numpy", "serial", "mcap", "rosbags", "zstandard"},
     "sim": {"numpy", "cv2", "pyrvo"},
+    "perception": {"numpy", "scipy", "rosbags"},
     "models": {"numpy", "torch"},
     "export": {"numpy", "torch", "onnx", "onnxruntime", "onnxscript"},
-    "train": {"numpy", "cv2", "torch", "ray"},
+    "train": {"numpy", "cv2", "torch", "ray", "rosbags"},
 }
 # Libraries of an optional extra: only these modules may import them.
 CONFINED: dict[str, set[str]] = {
