@@ -47,6 +47,14 @@ class LaserPedestrians:
         self.scan_ns = self.perception.last_scan_ns
         return self._tracks
 
+    def reset(self) -> None:
+        """Forget every person (a new simulated episode: another world); nobody is tracked
+        until the next scan, which is not the same as stale tracks."""
+        self.perception.tracker.reset()
+        self.frame = None
+        if self._tracks is not None:
+            self._tracks = Tracks(stamp_ns=self._tracks.stamp_ns)
+
 
 class WorldLaserTracks:
     """A `World.track_source`: the world's report from the laser people tracker, updated once

@@ -407,6 +407,8 @@ class Loop:
     def _start_episode(self, now: int) -> None:
         assert self.episodes is not None
         self.episodes.reset(self._episode_seed)
+        if self.laser_people is not None:
+            self.laser_people.reset()  # the last episode's people are not in this world
         gx, gy, gyaw = self.episodes.episode_goal()
         self.goal = Goal(gx, gy, gyaw)
         self._episode_start_ns = now

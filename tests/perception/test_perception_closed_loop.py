@@ -66,7 +66,7 @@ def test_sli_eval_laser_runs_the_policy_and_its_beeps_on_laser_tracks(tmp_path):
 def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
     rec, stats = tmp_path / "run.mcap", tmp_path / "stats.json"
     out = subprocess.run(
-        [sys.executable, "-m", "sli.runtime.cli", "--robot", "sim", "--fast", "--episodes", "1",
+        [sys.executable, "-m", "sli.runtime.cli", "--robot", "sim", "--fast", "--episodes", "2",
          "--pedestrians", "laser", "--no-telemetry", "--record", str(rec),
          "--stats-json", str(stats)],
         capture_output=True, text=True,
@@ -74,12 +74,26 @@ def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "laser people:" in out.stdout  # the summary line
     with RecordingReader(rec) as reader:
-        tracks = [json.loads(m.data) for m in reader.messages() if m.channel.topic == "/sli/tracks"]
+        records = [
+            (m.log_time_ns, m.channel.topic, json.loads(m.data))
+            for m in reader.messages()
+            if m.channel.topic in ("/sli/tracks", "/sli/events")
+        ]
+    records.sort(key=lambda r: r[0])
+    tracks = [data for _, topic, data in records if topic == "/sli/tracks"]
     assert len(tracks) > 50
     assert {t["source"] for t in tracks} == {"laser"} and {t["frame"] for t in tracks} == {"odom"}
     assert any(t["tracks"] for t in tracks) and any(t["legs"] for t in tracks)
     stamps = [t["tracks_stamp_ns"] for t in tracks]
     assert stamps == sorted(set(stamps))  # each scan's tracks once
+    # The second episode is another world: its first tracks hold none of the first one's people.
+    starts = [
+        k for k, (_, topic, data) in enumerate(records) if data.get("kind") == "episode_started"
+    ]
+    assert len(starts) == 2
+    before = [d for _, topic, d in records[: starts[1]] if topic == "/sli/tracks"]
+    after = [d for _, topic, d in records[starts[1] :] if topic == "/sli/tracks"]
+    assert before[-1]["tracks"] and after[0]["tracks"] == []
     perception = json.loads(stats.read_text())["perception"]
     assert perception["scans"] == perception["scan"]["count"] >= len(tracks)
     assert perception["legs"] > 0 and perception["dropped_clusters"] == 0
