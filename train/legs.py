@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sli.options.numbers import SEED_MAX, integer
+from sli.options.paths import writable_file
 from sli.perception.classifier import ClassifierError, LegClassifier, bundled_classifier
 from sli.perception.detector import LegDetector
 from sli.perception.segmentation import Segmenter
@@ -41,6 +43,7 @@ TARGET_FP_PER_SCAN = 0.3  # the issue's bound on false legs per negative scan
 REAL_SHARE = 0.7  # of the training loss: real clusters; the rest is simulated ones
 SIM_SEEDS = range(100_000, 100_150)
 HIDDEN = (32, 16)
+MAX_EPOCHS = 100_000  # full-batch steps; the bundled classifier took 300
 
 
 def add_legs_command(sub: argparse._SubParsersAction) -> None:
@@ -50,11 +53,13 @@ def add_legs_command(sub: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[2],
     )
     p.add_argument("--data", type=Path, default=None, help="folder of the annotated leg bags")
-    p.add_argument("-o", "--output", type=Path, default=None, help="classifier file to write")
+    p.add_argument(
+        "-o", "--output", type=writable_file, default=None, help="classifier file to write"
+    )
     p.add_argument("--evaluate", action="store_true", help="only evaluate --model on held-out")
     p.add_argument("--model", type=Path, default=None, help="classifier for --evaluate")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=300)
+    p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
+    p.add_argument("--epochs", type=integer(1, MAX_EPOCHS), default=300)
     p.set_defaults(func=_run)
 
 
@@ -201,8 +206,6 @@ def _run(args: argparse.Namespace, command: str) -> None:
         figures = evaluate_real(LegDetector(classifier), held["positive"], held["negative"])
     else:
         out = args.output or bundled_classifier()
-        if not out.parent.is_dir():
-            raise _usage(f"{out}: directory {out.parent} does not exist")
         classifier, figures = train_classifier(data, args.seed, args.epochs)
         classifier.provenance["command"] = command
         tmp = out.with_name(f".{out.stem}.tmp.npz")

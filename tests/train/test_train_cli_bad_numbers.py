@@ -32,8 +32,13 @@ def test_init_takes_the_largest_seed(tmp_path, capsys):
         ["all", "--out", "run", "--ppo-iterations", "-1"],
         ["label", "render", "labels.npz", "--out", "review", "--count", "0"],
         ["label", "render", "labels.npz", "--out", "review", "--start", "9" * 23],
+        ["legs", "--seed", "-1"],
+        ["legs", "--epochs", "0"],
+        ["legs", "--output", "/nonexistent/legs.npz"],
     ],
 )
 def test_commands_refuse_a_bad_number_by_name(capsys, args):
-    prog = " ".join(["sli-train", *(a for a in args[:2] if a in ("all", "label", "render"))])
+    prog = " ".join(
+        ["sli-train", *(a for a in args[:2] if a in ("all", "label", "render", "legs"))]
+    )
     parse_refused(cli.build_parser().parse_args, args, capsys, prog, args[-2])
