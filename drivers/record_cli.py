@@ -25,8 +25,8 @@ from pathlib import Path
 from sli.drivers import recording_ros2
 from sli.drivers.recording import ReadingsRecorder, Recorder
 from sli.drivers.recording_format import RecordingError
-from sli.options.numbers import MAX_DURATION_S, real
-from sli.options.parser import OneLineParser
+from sli.options.numbers import real
+from sli.options.parser import OneLineParser, add_duration_option
 
 PROG = "sli-record"
 DEVICES = ("kobuki", "hokuyo")
@@ -55,12 +55,7 @@ def _record_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="which devices to record, comma-separated (default: kobuki,hokuyo)",
     )
-    p.add_argument(
-        "--duration",
-        type=real(0, MAX_DURATION_S, above=True, unit="s"),
-        metavar="S",
-        help="stop after S seconds (at most a year)",
-    )
+    add_duration_option(p)
     p.add_argument(
         "--start-timeout",
         type=real(0, MAX_START_TIMEOUT_S, above=True, unit="s"),

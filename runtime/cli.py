@@ -23,8 +23,8 @@ from typing import Any
 from sli.drivers.base import Robot, RobotError
 from sli.drivers.recording import Recorder
 from sli.drivers.recording_format import RecordingError
-from sli.options.numbers import MAX_DURATION_S, SEED_MAX, integer, real
-from sli.options.parser import OneLineParser
+from sli.options.numbers import SEED_MAX, integer, real
+from sli.options.parser import OneLineParser, add_duration_option
 from sli.options.paths import writable_file
 from sli.runtime import config as config_file
 from sli.runtime.arbiter import MAX_INTERVAL_S, BeepArbiter
@@ -101,12 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=60.0,
         help="loop rate in Hz, at most 1000 (default: 60)",
     )
-    p.add_argument(
-        "--duration",
-        type=real(0, MAX_DURATION_S, above=True, unit="s"),
-        metavar="S",
-        help="stop after S seconds (at most a year)",
-    )
+    add_duration_option(p)
     p.add_argument("--realtime", action="store_true", help="SCHED_FIFO and CPU pinning if allowed")
     p.add_argument(
         "--cpu",
