@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sli.options.parser import OneLineParser
 from sli.perception.classifier import ClassifierError, LegClassifier
 from sli.perception.detector import LegDetector
 from sli.perception.pipeline import PeoplePerception
@@ -192,7 +193,7 @@ def run(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="sli-track", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="sli-track", description=__doc__.split("\n")[0])
     p.add_argument("file", help="ROS bag, CARMEN log or MCAP recording")
     p.add_argument("--topic", help="LaserScan topic (default: the only one; /scan in MCAP)")
     p.add_argument("--summary", action="store_true", help="counts and timing only")

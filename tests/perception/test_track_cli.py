@@ -81,3 +81,8 @@ def test_garbage_and_a_bad_classifier_are_refused(tmp_path, real_data):
     assert "not a leg classifier" in refused(
         track(DATA / "emulated_turtlebot.mcap", "--classifier", bad)
     )
+
+
+def test_usage_errors_are_one_line():
+    assert "required: file" in refused(track())
+    assert "--bogus" in refused(track(DATA / "emulated_turtlebot.mcap", "--bogus"))
