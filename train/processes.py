@@ -4,7 +4,7 @@ Two shapes of work go through this module, on either backend:
 - `map_ordered`: independent items (one episode each), results in item order. Every worker
   builds its state once with `setup(*setup_args)` and then runs `run(state, item)`.
 - `start_group`: long-lived workers, one object `make(*args)` each, whose methods the caller
-  calls on all of them in lockstep (PPO's environment groups).
+  calls on all of them together (PPO's environment groups, one rollout per call).
 
 The backend is local worker processes by default, or Ray when `Workers.ray` names a cluster
 (`sli.train.cluster`, imported only then). Results do not depend on the backend: each item
