@@ -10,7 +10,7 @@ import pytest
 from sli.drivers.base import Scan
 from sli.runtime.laser import LaserSettings, ScanFilter
 from sli.runtime.observation import ObservationBuilder
-from sli.runtime.spec import SPEC_V1
+from sli.spec import SPEC_V1
 
 ANGLES = np.linspace(-math.pi, math.pi, 721, endpoint=False).astype(np.float32)
 
