@@ -56,7 +56,7 @@ class EnvConfig:
     sli_reach: float = SLI_REACH  # m: the SLI's beep counts only with somebody this close
     beep: BeepSettings = field(default_factory=BeepSettings)
     # Every k-th environment never beeps (0: none): there the planner must dodge on its own.
-    silent_every: int = 4
+    silent_every: int = 2
 
     def __post_init__(self) -> None:
         if self.seed_end <= self.seed_base:

@@ -53,7 +53,7 @@ CSV_FIELDS = (
 
 @dataclass(frozen=True)
 class PPOConfig:
-    iterations: int = 150
+    iterations: int = 147
     n_envs: int = 8
     n_steps: int = 256  # per environment and iteration: 2048 transitions (the paper's buffer)
     epochs: int = 4
@@ -61,13 +61,13 @@ class PPOConfig:
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2
-    actor_lr: float = 5e-5
+    actor_lr: float = 1e-4
     critic_lr: float = 1e-3
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     reward_scale: float = 0.01
-    value_warmup: int = 5  # iterations that train the critic only
-    init_std: tuple[float, float] = (0.08, 0.2)  # exploration std of (v, ω) at the start
+    value_warmup: int = 10  # iterations that train the critic only
+    init_std: tuple[float, float] = (0.05, 0.12)  # exploration std of (v, ω) at the start
     env: EnvConfig = field(default_factory=EnvConfig)
 
     @classmethod
