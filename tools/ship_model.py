@@ -13,6 +13,7 @@ policy loader first (a model the robot would refuse is never shipped); then `def
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import shutil
@@ -39,6 +40,11 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
         "ppo": summary.get("ppo") if stage == "ppo" else None,
         "model_card": "MODEL_CARD.md",
     }
+    if stage == "ppo":
+        # A resumed PPO stage times its last call only; its log has every iteration's time.
+        with open(run / "ppo_log.csv", newline="") as f:
+            wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
+        doc["stages_seconds"]["ppo"] = round(wall, 1)
     if table is not None:
         runs = json.loads(table.read_text())["table"]
         doc["table_ii"] = [

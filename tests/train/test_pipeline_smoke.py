@@ -4,6 +4,7 @@ through `tools/ship_model.py` as a model the runtime loads."""
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import subprocess
@@ -68,6 +69,10 @@ def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
     assert doc["file_sha256"] == policy.metadata["file_sha256"]
     assert doc["stage"] == "ppo" and doc["ppo"] is not None and doc["arch"] == "compact"
     assert set(doc["stages_seconds"]) == set(STAGES)
+    # the resumed PPO stage is timed by its iterations, not by the call that found them done
+    with open(out / "ppo_log.csv", newline="") as f:
+        wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
+    assert doc["stages_seconds"]["ppo"] == round(wall, 1) > 0
 
 
 def test_shipping_a_missing_model_is_one_line_and_writes_nothing(tmp_path):
