@@ -27,7 +27,7 @@ from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
 from sli.train.arrays import Columns, concat
-from sli.train.evaluate import decide_beep
+from sli.train.episode import Episode, decide_beep
 from sli.train.labels import SCENARIO_CODES, SOURCES
 from sli.train.oracle import BEEP, OracleConfig, OracleLabeller
 from sli.train.processes import Workers, map_ordered
@@ -61,6 +61,7 @@ def run_collect_episode(
 ) -> tuple[Columns, Columns, str]:
     """(planner samples, SLI label rows, episode outcome) of one episode."""
     world = make_world(scenario, seed, config.params)
+    episode = Episode(world)
     expert, observer = ExpertPlanner(), SimObserver()
     oracle = OracleLabeller(config.oracle)
     silent = np.random.default_rng([seed, 11]).random() < config.silent_prob
@@ -72,7 +73,7 @@ def run_collect_episode(
     sli_step: list[int] = []
     step = 0
     p = config.params
-    while not world.done:
+    while not episode.done:
         obs = observer.observe(world)
         target = expert.act(world)
         sensor = encode_sensor_map(obs.sensor_map[0, 0])
@@ -100,7 +101,7 @@ def run_collect_episode(
         if rng.random() < config.noise_prob:
             v = float(np.clip(v + rng.normal(0, config.noise_v), p.v_min, p.v_max))
             omega = float(np.clip(omega + rng.normal(0, config.noise_w), -p.w_max, p.w_max))
-        world.step(v, omega, beep)
+        episode.step(v, omega, beep=beep)
         step += 1
     code = SCENARIO_CODES.index(scenario)
     bc_cols = _stack(bc)
@@ -117,7 +118,7 @@ def run_collect_episode(
             "seed": np.full(n, seed, np.int64),
             "step": np.array(sli_step, np.int32),
         }
-    return bc_cols, sli_cols, world.outcome
+    return bc_cols, sli_cols, episode.outcome
 
 
 def _stack(lists: dict[str, list]) -> Columns:

@@ -2,9 +2,9 @@
 
 Each environment is a scenario world rendered through `SimObserver`; each step takes one
 (v, ω, beep probability) and returns the reward and, when the episode ended, its summary.
-Whether the robot beeps is decided as on the robot (`SimBeeper`: the runtime's beep arbiter,
-each beep sounding for its duration). Finished episodes restart at once with the environment's
-next seed, so every step leaves an observation to act on.
+The world steps through `sli.train.episode.Episode`, which decides the beeps as the robot does
+(the runtime's beep arbiter, each beep sounding for its duration). Finished episodes restart at
+once with the environment's next seed, so every step leaves an observation to act on.
 
 Environments are split into consecutive groups over `workers` workers (one per core),
 placed by `sli.train.processes`: local processes or Ray actors. A
@@ -29,8 +29,8 @@ from sli.runtime.interaction import SLI_REACH, Interaction
 from sli.runtime.observation import Observation
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
-from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS
-from sli.train.evaluate import BeepSettings, SimBeeper
+from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS, World
+from sli.train.episode import BeepSettings, Episode
 from sli.train.processes import Workers, start_group
 from sli.train.simobs import SimObserver
 
@@ -80,12 +80,13 @@ class Env:
         seed = c.seed_base + self.index + self.stride * self.episode
         if seed >= c.seed_end:  # past the range, the episodes would repeat another stage's worlds
             raise RuntimeError(f"PPO used up its episode seeds {c.seed_base}..{c.seed_end - 1}")
-        self.world = make_world(scenario, seed, c.params)
-        self.beeper = SimBeeper(self.interaction, c.beep)
+        self.runner = Episode(make_world(scenario, seed, c.params), self.interaction, c.beep)
         self.goal_distance = self._goal_distance()
         self.episode_return = 0.0
-        self.beeps = 0
-        self.steps = 0
+
+    @property
+    def world(self) -> World:
+        return self.runner.world
 
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self.world.robot[:2] - self.world.goal[:2])))
@@ -97,8 +98,7 @@ class Env:
     def step(self, v: float, omega: float, beep_prob: float) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
         w, r = self.world, self.config.reward
-        beep = self.beeper.step(w, beep_prob)
-        w.step(v, omega)
+        self.runner.step(v, omega, beep_prob)
         distance = self._goal_distance()
         reward = r.step + r.progress * (self.goal_distance - distance)
         self.goal_distance = distance
@@ -113,15 +113,13 @@ class Env:
         elif w.outcome in (PED_COLLISION, OBS_COLLISION):
             reward += r.collision
         self.episode_return += reward
-        self.beeps += int(beep)
-        self.steps += 1
         if not w.done:
             return reward, None
         info = {
             "outcome": w.outcome,
             "return": self.episode_return,
-            "steps": self.steps,
-            "beeps": self.beeps,
+            "steps": self.runner.steps,
+            "beeps": self.runner.beep_steps,
             "scenario": w.scenario,
         }
         self.episode += 1

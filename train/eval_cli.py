@@ -43,15 +43,8 @@ from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
 from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 from sli.train.cluster import ClusterUnavailable, connect, exit_now
-from sli.train.evaluate import (
-    MAX_BEEP_DURATION_S,
-    BeepSettings,
-    ExpertPolicy,
-    evaluate,
-    results_json,
-    trace_episode,
-    write_json,
-)
+from sli.train.episode import MAX_BEEP_DURATION_S, BeepSettings
+from sli.train.evaluate import ExpertPolicy, evaluate, results_json, trace_episode, write_json
 from sli.train.frontier import write_frontier
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
 from sli.train.processes import MAX_WORKERS, WorkerLost, Workers

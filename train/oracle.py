@@ -38,6 +38,7 @@ import numpy as np
 
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.world import PED_COLLISION, SUCCESS, World
+from sli.train.episode import Episode
 
 NO_BEEP, BEEP = 0, 1
 # Why a label was given (stored with each sample, reported as class balance by reason).
@@ -108,14 +109,15 @@ class OracleLabeller:
         return OracleLabel(NO_BEEP, REASON_NO_EFFECT, beep, quiet)
 
     def _rollout(self, world: World, command: tuple[float, float], beep: bool) -> Rollout:
-        sim = world.copy()
+        episode = Episode(world.copy())
+        sim = episode.world
         start = _goal_distance(sim)
         collided = sim.outcome == PED_COLLISION
         for k in range(self.config.horizon_steps):
             if sim.done:
                 break
             v, omega = command if k == 0 else self.driver(sim)
-            sim.step(v, omega, beep)
+            episode.step(v, omega, beep=beep)
         if sim.outcome == PED_COLLISION and world.outcome is None:
             collided = True
         end = 0.0 if sim.outcome == SUCCESS else _goal_distance(sim)

@@ -11,11 +11,9 @@ from sli.runtime.interaction import parse_interaction
 from sli.sim.metrics import EpisodeRecord
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
+from sli.train.episode import BeepSettings, Episode, decide_beep
 from sli.train.evaluate import (
-    BeepSettings,
     ExpertPolicy,
-    SimBeeper,
-    decide_beep,
     evaluate,
     results_json,
     run_episode,
@@ -133,13 +131,11 @@ def _beeping_steps(probs, steps=20, **settings):
         ped_pos=[(3.0, 3.0)],
         params=dataclasses.replace(SHORT, max_steps=steps),
     )
-    beeper = SimBeeper(parse_interaction("sli"), BeepSettings(**settings))
+    episode = Episode(world, "sli", BeepSettings(**settings))
     planner = ScriptedBeepPlanner(probs)
     sounding = []
-    while not world.done:
-        _, _, prob = planner(world)
-        sounding.append(beeper.step(world, prob))
-        world.step(0.0, 0.0)
+    while not episode.done:
+        sounding.append(episode.step(*planner(world)))
     return sounding
 
 

@@ -16,6 +16,7 @@ from sli.models import build_networks, load_checkpoint, make_provenance, save_ch
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
+from sli.train.episode import Episode
 from sli.train.ppo import PPOConfig, train_ppo
 from sli.train.rollout import collect
 
@@ -60,7 +61,8 @@ def test_an_environment_refuses_seeds_past_its_range():
 
 def _beeps_of_one_step(config: EnvConfig, index: int, ped_xy: tuple[float, float]) -> int:
     env = Env(config, index, 4)
-    env.world = custom_world((0.0, 0.0, 0.0), (0.0, 0.0), ped_pos=[ped_xy], params=EASY)
+    world = custom_world((0.0, 0.0, 0.0), (0.0, 0.0), ped_pos=[ped_xy], params=EASY)
+    env.runner = Episode(world, env.interaction, config.beep)
     _, info = env.step(0.0, 0.0, 0.9)  # the goal under the robot: the episode ends at once
     assert info is not None
     return info["beeps"]
