@@ -67,8 +67,26 @@ class DeviceStatus:
     detail: str = ""
 
 
+class Episodes(ABC):
+    """Scored episodes with their own goals (the simulated robot): what the loop asks of them."""
+
+    @abstractmethod
+    def episode_goal(self) -> tuple[float, float, float]:
+        """The running episode's goal (x, y, yaw) in the odometry frame."""
+
+    @abstractmethod
+    def episode_outcome(self) -> str | None:
+        """None while the episode runs, then how it ended (it stays until `reset`)."""
+
+    @abstractmethod
+    def reset(self, seed: int) -> None:
+        """Start the episode of `seed`."""
+
+
 class Robot(ABC):
-    """A robot the runtime drives. Getters never block; they return the latest reading or None."""
+    """A robot the runtime drives. Getters never block; they return the latest reading or None.
+    What the loop may ask beyond readings and commands is declared here: `episodes()` and
+    `finished()`."""
 
     @abstractmethod
     def start(self) -> None:
@@ -101,6 +119,15 @@ class Robot(ABC):
 
     def devices(self) -> list[DeviceStatus]:
         return []
+
+    def episodes(self) -> Episodes | None:
+        """The robot's scored episodes, or None where it has none (every robot but the
+        simulated one)."""
+        return None
+
+    def finished(self) -> bool:
+        """True once the robot has nothing more to give (a replay at its end): the loop stops."""
+        return False
 
     @abstractmethod
     def close(self) -> None:

@@ -17,9 +17,10 @@ Contract:
 - `set_velocity(v, ω)`: the command, clamped to the Kobuki's bounds and reached through its
   acceleration limits. `beep()`: the robot beeps for `beep_duration` s (ERVO: pedestrians within
   1 m step away).
-- Episodes: `episode_goal()` -> (x, y, yaw) in the odometry frame, `episode_outcome()` -> None
-  while running, else "success", "ped_collision", "obs_collision" or "timeout" (it then stays;
-  the world keeps running until `reset(seed)` starts the next episode, time origin continuing).
+- Episodes: `episodes()` is the robot itself (`sli.drivers.base.Episodes`): `episode_goal()` ->
+  (x, y, yaw) in the odometry frame, `episode_outcome()` -> None while running, else "success",
+  "ped_collision", "obs_collision" or "timeout" (it then stays; the world keeps running until
+  `reset(seed)` starts the next episode, time origin continuing).
 Readings are None before the first poll. No threads: everything happens inside `poll`.
 """
 
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sli.drivers.base import DeviceStatus, Odometry, Robot, SafetyInputs, Scan, Tracks
+from sli.drivers.base import DeviceStatus, Episodes, Odometry, Robot, SafetyInputs, Scan, Tracks
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
@@ -36,7 +37,7 @@ from sli.spec import BEEP_DURATION_S
 BATTERY_V = 16.0  # a charged Kobuki battery pack
 
 
-class SimRobot(Robot):
+class SimRobot(Robot, Episodes):
     def __init__(
         self,
         scenario: str = "random",
@@ -142,6 +143,9 @@ class SimRobot(Robot):
         self.beeps += 1
 
     # ----- episodes -----
+
+    def episodes(self) -> Episodes:
+        return self
 
     def episode_goal(self) -> tuple[float, float, float]:
         x, y, yaw = (float(a) for a in self.world.goal_in_odom)

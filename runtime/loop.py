@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sli.drivers.base import DeviceStatus, Odometry, Robot, Scan, Tracks
+from sli.drivers.base import DeviceStatus, Episodes, Odometry, Robot, Scan, Tracks
 from sli.runtime.arbiter import BeepArbiter
 from sli.runtime.goal import Goal, GoalError, check_goal, goal_reached
 from sli.runtime.laser import LaserSettings, ScanFilter
@@ -66,14 +66,6 @@ class Ros2(Outputs, Protocol):
     def take_goal(self) -> tuple[float, float, float] | None: ...
     def latest_tracks(self) -> Tracks | None: ...
     def pop_events(self) -> list[tuple[str, dict[str, Any]]]: ...
-
-
-class Episodes(Protocol):
-    """A robot that runs scored episodes with their own goals (the simulator)."""
-
-    def episode_goal(self) -> tuple[float, float, float | None]: ...
-    def episode_outcome(self) -> str | None: ...
-    def reset(self, seed: int) -> None: ...
 
 
 @dataclass
@@ -148,7 +140,7 @@ class Loop:
         self.period_ns = round(1e9 / config.rate_hz)
         self.goal: Goal | None = None
         self._pending_goal = goal  # checked against the first odometry, like a zenoh goal
-        self.episodes: Episodes | None = robot if hasattr(robot, "episode_outcome") else None
+        self.episodes: Episodes | None = robot.episodes()
         self.stage_hist = {name: LatencyHistogram() for name in STAGES}
         self.window_hist = {name: LatencyHistogram() for name in (*STAGES, "tick")}
         self.tick_hist = LatencyHistogram()
@@ -206,7 +198,7 @@ class Loop:
         cfg = self.config
         if cfg.duration_s is not None and now_ns - start_ns >= cfg.duration_s * 1e9:
             return True
-        if getattr(self.robot, "finished", lambda: False)():  # a replay that has ended
+        if self.robot.finished():  # a replay that has ended
             return True
         return cfg.episodes is not None and len(self.report.episodes) >= cfg.episodes
 
