@@ -118,7 +118,7 @@ def run_collect_episode(
             "seed": np.full(n, seed, np.int64),
             "step": np.array(sli_step, np.int32),
         }
-    return bc_cols, sli_cols, episode.outcome
+    return bc_cols, sli_cols, world.outcome
 
 
 def _stack(lists: dict[str, list]) -> Columns:

@@ -118,8 +118,8 @@ class Env:
         info = {
             "outcome": w.outcome,
             "return": self.episode_return,
-            "steps": self.runner.steps,
-            "beeps": self.runner.beep_steps,
+            "steps": self.runner.meter.steps,
+            "beeps": self.runner.meter.beep_steps,
             "scenario": w.scenario,
         }
         self.episode += 1

@@ -97,7 +97,7 @@ class Episode:
             interaction = parse_interaction(interaction)
         self.world = world
         self.beeper = SimBeeper(interaction, beep)
-        self.meter = EpisodeMeter(world)
+        self.meter = EpisodeMeter(world)  # steps, beeping steps, distance driven
 
     def step(
         self, v: float, omega: float, beep_prob: float | None = None, *, beep: bool | None = None
@@ -119,19 +119,6 @@ class Episode:
     @property
     def done(self) -> bool:
         return self.world.done
-
-    @property
-    def outcome(self) -> str | None:
-        return self.world.outcome
-
-    @property
-    def steps(self) -> int:
-        return self.meter.steps
-
-    @property
-    def beep_steps(self) -> int:
-        """Control steps during which the robot sounded."""
-        return self.meter.beep_steps
 
     def record(self) -> EpisodeRecord:
         """The finished episode's record (ValueError while it runs)."""

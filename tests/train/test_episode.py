@@ -54,7 +54,7 @@ def test_an_episode_steps_as_the_beeper_and_the_world_do():
             assert episode.step(*planner(world)) == beeping
             assert _same_state(world, reference)
         assert episode.done and episode.record() == meter.record(reference)
-        assert (episode.beep_steps > 0) == (rule != "none")
+        assert (episode.meter.beep_steps > 0) == (rule != "none")
 
 
 def test_a_beep_the_caller_decides_sounds_for_that_step_only():
@@ -65,33 +65,28 @@ def test_a_beep_the_caller_decides_sounds_for_that_step_only():
         assert episode.step(0.3, 0.1, beep=beep) == beep
         reference.step(0.3, 0.1, beep)
         assert _same_state(world, reference)
-    assert episode.steps == len(pattern) and episode.beep_steps == sum(pattern)
+    assert episode.meter.steps == len(pattern) and episode.meter.beep_steps == sum(pattern)
+
+
+def _ppo_episode(config: EnvConfig) -> dict:
+    """The summary of a PPO environment's first episode (seed `seed_base`) under the planner."""
+    env, planner = Env(config, 0, 1), ScriptedPlanner(2)
+    while True:
+        _, info = env.step(*planner(env.world))
+        if info is not None:
+            return info
 
 
 def test_sli_eval_and_a_ppo_environment_play_the_same_episode():
     config = EnvConfig(scenarios=("random",), params=SHORT, seed_base=7_000, silent_every=0)
-    env = Env(config, 0, 1)  # seed 7,000
-    planner = ScriptedPlanner(2)
-    while True:
-        v, omega, prob = planner(env.world)
-        _, info = env.step(v, omega, prob)
-        if info is not None:
-            break
-    world = make_world("random", 7_000, SHORT)
-    record = run_world(world, ScriptedPlanner(2), "sli")
+    info = _ppo_episode(config)
+    record = run_world(make_world("random", 7_000, SHORT), ScriptedPlanner(2), "sli")
     assert (info["outcome"], info["steps"], info["beeps"]) == (
         record.outcome,
         record.steps,
         record.beep_steps,
     )
     assert record.beep_steps > 0
-    # A different beep threshold changes the episode: the comparison above is not vacuous.
+    # Another beep threshold changes the episode: the comparison above is not vacuous.
     other = dataclasses.replace(config, beep=dataclasses.replace(config.beep, threshold=0.95))
-    env = Env(other, 0, 1)
-    planner = ScriptedPlanner(2)
-    while True:
-        v, omega, prob = planner(env.world)
-        _, changed = env.step(v, omega, prob)
-        if changed is not None:
-            break
-    assert changed["beeps"] != info["beeps"]
+    assert _ppo_episode(other)["beeps"] != info["beeps"]
