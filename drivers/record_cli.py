@@ -222,6 +222,10 @@ class DeviceSession:
             counters=counters,
         )
 
+    @property
+    def scans_recorded(self) -> int:
+        return self._readings.scans
+
     def close(self) -> None:
         for driver in (self.kobuki, self.hokuyo):
             if driver is not None:

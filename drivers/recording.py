@@ -498,6 +498,7 @@ class ReadingsRecorder:
         self._safety: SafetyInputs | None = None
         self._safety_ns = 0
         self._devices_ns: int | None = None
+        self.scans = 0  # scans written so far
 
     def update(
         self,
@@ -515,6 +516,7 @@ class ReadingsRecorder:
         if scan is not None and scan.stamp_ns != self._scan_ns:
             self._scan_ns = scan.stamp_ns
             rec.write_scan(scan, log_time_ns=max(now_ns, scan.stamp_ns))
+            self.scans += 1
         if odometry is not None and odometry.stamp_ns != self._odom_ns:
             self._odom_ns = odometry.stamp_ns
             rec.write_odometry(odometry, log_time_ns=max(now_ns, odometry.stamp_ns))
