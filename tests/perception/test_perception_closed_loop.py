@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
+from sli.drivers import recording_ros2
 from sli.drivers.laser_pedestrians import WorldLaserTracks
-from sli.drivers.recording_reader import RecordingReader
+from sli.drivers.recording_reader import RecordedMessage, RecordingReader
 from sli.sim.scenarios import make_world
 from sli.train.evaluate import ExpertPolicy, run_episode
 
@@ -63,6 +64,14 @@ def test_sli_eval_laser_runs_the_policy_and_its_beeps_on_laser_tracks(tmp_path):
     assert document["config"]["pedestrians"] == "laser" and len(document["episodes"]) == 2
 
 
+def _json(message: RecordedMessage) -> dict:
+    """A JSON message of either format (format 2 wraps it in a CDR std_msgs/String)."""
+    data = message.data
+    if message.channel.encoding == "cdr":
+        data = recording_ros2.unwrap(data, message.channel.schema)
+    return json.loads(data)
+
+
 def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
     rec, stats = tmp_path / "run.mcap", tmp_path / "stats.json"
     out = subprocess.run(
@@ -75,7 +84,7 @@ def test_runtime_with_laser_pedestrians_records_its_tracks(tmp_path):
     assert "laser people:" in out.stdout  # the summary line
     with RecordingReader(rec) as reader:
         records = [
-            (m.log_time_ns, m.channel.topic, json.loads(m.data))
+            (m.log_time_ns, m.channel.topic, _json(m))
             for m in reader.messages()
             if m.channel.topic in ("/sli/tracks", "/sli/events")
         ]

@@ -171,7 +171,9 @@ def test_a_ppo_iteration_on_ray_actors_matches_the_local_one(cluster, tmp_path):
     config = PPOConfig(
         iterations=1, n_envs=4, n_steps=12, epochs=1, minibatch=24, value_warmup=0, env=env
     )
-    local_rows, local_weights = _ppo_run(tmp_path / "local", init, config, 0)
+    # Two local workers against two actors: the same groups batch the same observations, so
+    # the rollouts agree to the last bit (another split may round the last bit differently).
+    local_rows, local_weights = _ppo_run(tmp_path / "local", init, config, 2)
     ray_rows, ray_weights = _ppo_run(tmp_path / "ray", init, config, Workers(2, cluster))
     assert int(local_rows[0]["episodes"]) > 0  # episodes ended and restarted inside the actors
     assert ray_rows == local_rows
