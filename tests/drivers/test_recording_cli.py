@@ -21,20 +21,25 @@ Y2020_NS = 1_577_836_800 * 10**9
 
 
 def wait_for_scans(path: Path, count: int, timeout_s: float = 60.0) -> None:
-    """Until the flushed part of the recording holds `count` scans (the file is readable while
-    it is written); generous, as a loaded machine starts Python and the devices slowly."""
+    wait_for_messages(path, {"/scan": count}, timeout_s)
+
+
+def wait_for_messages(path: Path, counts: dict[str, int], timeout_s: float = 60.0) -> None:
+    """Until the flushed part of the recording holds `counts[topic]` messages of each topic (the
+    file is readable while it is written); generous, as a loaded machine starts Python and the
+    devices slowly."""
     deadline = time.monotonic() + timeout_s
-    while not (path.exists() and _scans(path) >= count):
-        assert time.monotonic() < deadline, f"{path} did not reach {count} scans"
+    while not (path.exists() and _holds(path, counts)):
+        assert time.monotonic() < deadline, f"{path} did not reach {counts}"
         time.sleep(0.05)
 
 
-def _scans(path: Path) -> int:
+def _holds(path: Path, counts: dict[str, int]) -> bool:
     try:
-        topic = summarize(path).topics.get("/scan")
+        topics = summarize(path).topics
     except RecordingError:  # not even the header flushed yet
-        return 0
-    return 0 if topic is None else topic.messages
+        return False
+    return all(t in topics and topics[t].messages >= n for t, n in counts.items())
 
 
 def replayed_scans(path: Path) -> int:
@@ -84,7 +89,7 @@ def start_recording(devices):
 def test_sigterm_finishes_the_file(devices, start_recording, tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
     proc = start_recording(out)
-    wait_for_scans(out, 10)  # a quarter of a second or so of streaming
+    wait_for_messages(out, {"/scan": 10, "/odom": 20})  # about half a second of streaming
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
