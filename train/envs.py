@@ -41,6 +41,8 @@ class RewardConfig:
     collision: float = -500.0
     near_weight: float = 50.0
     near_distance: float = 0.7  # m, body-to-body gap
+    obs_near_weight: float = 50.0
+    obs_near_distance: float = 0.25  # m, robot body to obstacle surface
     step: float = -5.0
     progress: float = 200.0  # per metre
 
@@ -108,6 +110,9 @@ class Env:
             gap -= w.params.robot_radius + w.params.ped_radius
             if gap < r.near_distance:
                 reward -= r.near_weight * (r.near_distance - gap)
+        obs_gap = float(w.obstacles.clearance(w.robot[:2])) - w.params.robot_radius
+        if obs_gap < r.obs_near_distance:
+            reward -= r.obs_near_weight * (r.obs_near_distance - obs_gap)
         if w.outcome == SUCCESS:
             reward += r.arrival
         elif w.outcome in (PED_COLLISION, OBS_COLLISION):
@@ -182,11 +187,11 @@ class EnvGroup:
         self.envs = [Env(config, i, stride, s) for i, s in zip(indices, starts, strict=True)]
         self.next_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def rollout(self, planner: Any, interaction: Any, noise: Any) -> Rollout:
+    def rollout(self, planner: Any, critic: Any, interaction: Any, noise: Any) -> Rollout:
         # Torch loads only in the processes that roll out (see sli.train.processes).
         from sli.train.rollout import collect
 
-        return collect(self, planner, interaction, noise)
+        return collect(self, planner, critic, interaction, noise)
 
 
 class VecEnv:
@@ -204,10 +209,11 @@ class VecEnv:
         args = [(config, g, n, [self.starts[i] for i in g]) for g in self.groups]
         self._workers = start_group(workers, EnvGroup, args)
 
-    def rollout(self, planner: Any, interaction: Any, noise: Any) -> Rollout:
+    def rollout(self, planner: Any, critic: Any, interaction: Any, noise: Any) -> Rollout:
         """`len(noise)` steps of every environment with the planner sampling its actions from
-        `noise` [T, n, 2] (standard normal) and `interaction` deciding the beeps."""
-        calls = [(planner, interaction, noise[:, g[0] : g[-1] + 1]) for g in self.groups]
+        `noise` [T, n, 2] (standard normal), `critic` valuing the states and `interaction`
+        deciding the beeps."""
+        calls = [(planner, critic, interaction, noise[:, g[0] : g[-1] + 1]) for g in self.groups]
         rollout = Rollout.join(self._workers.call("rollout", calls))
         self.episodes = list(rollout.episodes)
         return rollout

@@ -7,14 +7,18 @@ with a robot that beeps (the paper's set-up). Rewards are scaled by `reward_scal
 regression only (the optimum does not change). Episode timeouts end an episode like any outcome
 (the paper's 200-step episodes).
 
-Actor (trunk, mean head, log-std) and critic (value head, on the trunk's features detached)
-have their own learning rates; the first `value_warmup` iterations train the critic only, so
-the imitation policy is not pulled around by an untrained value function. The state (weights,
-optimiser, counters) is saved every iteration in `ppo_state.pt`; a rerun resumes from it.
+The critic is a network of its own: a second planner, started from the imitation weights, whose
+value head and trunk learn the value (the actor's value head is not used). A linear value head on
+the actor's features could not fit the returns, and training the actor's trunk for the value
+would reshape the features the imitation policy drives with. The first `value_warmup`
+iterations train the critic only, so the policy is not pulled around by an untrained critic.
+The state (weights, optimisers, counters) is saved every iteration in `ppo_state.pt`; a rerun
+resumes from it.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import math
@@ -62,7 +66,7 @@ class PPOConfig:
     gae_lambda: float = 0.95
     clip: float = 0.2
     actor_lr: float = 1e-4
-    critic_lr: float = 1e-3
+    critic_lr: float = 3e-4
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     reward_scale: float = 0.01
@@ -95,16 +99,19 @@ def train_ppo(
     interaction.eval().requires_grad_(False)
     with torch.no_grad():
         planner.log_std.copy_(torch.log(torch.tensor(config.init_std)))
-    value_params = list(planner.value_head.parameters())
+    critic = copy.deepcopy(planner)
     actor_params = [p for n, p in planner.named_parameters() if not n.startswith("value_head.")]
     actor_opt = torch.optim.Adam(actor_params, lr=config.actor_lr)
-    critic_opt = torch.optim.Adam(value_params, lr=config.critic_lr)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
     state_path, csv_path = out / "ckpt/ppo_state.pt", out / "ppo_log.csv"
     iteration, env_steps, episodes, starts = 0, 0, 0, [0] * config.n_envs
     rng = np.random.default_rng(seed + 17)
     if state_path.exists():
         state = torch.load(state_path, weights_only=True)
+        if "critic" not in state:
+            raise SystemExit(f"{state_path}: written before PPO had its own critic; delete it")
         planner.load_state_dict(state["planner"])
+        critic.load_state_dict(state["critic"])
         actor_opt.load_state_dict(state["actor_opt"])
         critic_opt.load_state_dict(state["critic_opt"])
         iteration, env_steps, episodes = state["iteration"], state["env_steps"], state["episodes"]
@@ -117,10 +124,12 @@ def train_ppo(
     try:
         while iteration < config.iterations:
             start = time.monotonic()
-            batch, finished = _rollout(planner, interaction, envs, config)
+            batch, finished = _rollout(planner, critic, interaction, envs, config)
             rollout_s = time.monotonic() - start
             critic_only = iteration < config.value_warmup
-            losses = _update(planner, actor_opt, critic_opt, batch, config, rng, critic_only)
+            losses = _update(
+                planner, critic, actor_opt, critic_opt, batch, config, rng, critic_only
+            )
             iteration += 1
             env_steps += config.n_envs * config.n_steps
             episodes += len(finished)
@@ -132,6 +141,7 @@ def train_ppo(
             torch.save(
                 {
                     "planner": planner.state_dict(),
+                    "critic": critic.state_dict(),
                     "actor_opt": actor_opt.state_dict(),
                     "critic_opt": critic_opt.state_dict(),
                     "iteration": iteration,
@@ -179,11 +189,11 @@ def _mean_field(rows: list[dict], key: str) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def _rollout(planner, interaction, envs: VecEnv, config: PPOConfig):
+def _rollout(planner, critic, interaction, envs: VecEnv, config: PPOConfig):
     n, T = config.n_envs, config.n_steps
     # One standard normal [n, 2] per step, drawn as Normal.sample() would draw it each step.
     noise = torch.stack([torch.randn(n, 2) for _ in range(T)])
-    r = envs.rollout(planner, interaction, noise)
+    r = envs.rollout(planner, critic, interaction, noise)
     advantages = np.zeros((T, n), np.float32)
     last = np.zeros(n, np.float32)
     scaled = r.reward * config.reward_scale
@@ -206,8 +216,11 @@ def _rollout(planner, interaction, envs: VecEnv, config: PPOConfig):
     return batch, [info for _, _, info in r.finished]
 
 
-def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, critic_only: bool):
+def _update(
+    planner, critic, actor_opt, critic_opt, batch, config: PPOConfig, rng, critic_only: bool
+):
     planner.train()
+    critic.train()
     n = len(batch["adv"])
     adv = batch["adv"]
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -215,39 +228,37 @@ def _update(planner, actor_opt, critic_opt, batch, config: PPOConfig, rng, criti
     for _ in range(config.epochs):
         for index in np.array_split(rng.permutation(n), max(1, n // config.minibatch)):
             idx = torch.from_numpy(index)
-            logp, entropy, value = _evaluate(planner, batch, idx)
+            obs = (batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx])
+            value = critic(*obs)[1]
+            value_loss = ((value - batch["ret"][idx]) ** 2).mean()
+            critic_opt.zero_grad()
+            (config.value_coef * value_loss).backward()
+            torch.nn.utils.clip_grad_norm_(critic.parameters(), 0.5)
+            critic_opt.step()
+            logp, entropy = _log_prob(planner, obs, batch["action"][idx])
             ratio = torch.exp(logp - batch["logp"][idx])
             a = adv[idx]
             policy_loss = -torch.min(
                 ratio * a, ratio.clamp(1 - config.clip, 1 + config.clip) * a
             ).mean()
-            value_loss = ((value - batch["ret"][idx]) ** 2).mean()
-            loss = config.value_coef * value_loss
             if not critic_only:
-                loss = loss + policy_loss - config.entropy_coef * entropy.mean()
-            actor_opt.zero_grad()
-            critic_opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(planner.parameters(), 0.5)
-            critic_opt.step()
-            if not critic_only:
+                actor_opt.zero_grad()
+                (policy_loss - config.entropy_coef * entropy.mean()).backward()
+                torch.nn.utils.clip_grad_norm_(planner.parameters(), 0.5)
                 actor_opt.step()
             stats["policy_loss"].append(policy_loss.item())
             stats["value_loss"].append(value_loss.item())
             stats["approx_kl"].append((batch["logp"][idx] - logp).mean().item())
     planner.eval()
+    critic.eval()
     return {k: float(np.mean(v)) for k, v in stats.items()}
 
 
-def _evaluate(planner, batch, idx):
-    """(log_prob, entropy, value) of the stored actions. The critic reads the trunk's features
-    detached: the value regression must not reshape the features the imitation policy drives
-    with (the actor alone, at its small learning rate, moves the trunk)."""
-    h = planner.features(batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx])
-    mean = planner._mean_from(h)
+def _log_prob(planner, obs, actions):
+    """(log_prob, entropy) of the stored actions under the current policy."""
+    mean = planner.action_mean(*obs)
     dist = Normal(mean, planner.log_std.exp().expand_as(mean))
-    value = planner.value_head(h.detach()).squeeze(-1)
-    return dist.log_prob(batch["action"][idx]).sum(-1), dist.entropy().sum(-1), value
+    return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1)
 
 
 def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollout_s, start) -> dict:

@@ -33,13 +33,14 @@ def _one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def collect(group: EnvGroup, planner, interaction, noise: torch.Tensor) -> Rollout:
-    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal."""
+def collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor) -> Rollout:
+    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal. The
+    values come from `critic`'s value head."""
     with _one_thread(), torch.inference_mode():
-        return _collect(group, planner, interaction, noise)
+        return _collect(group, planner, critic, interaction, noise)
 
 
-def _collect(group: EnvGroup, planner, interaction, noise: torch.Tensor) -> Rollout:
+def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor) -> Rollout:
     envs = group.envs
     steps = len(noise)
     if group.next_obs is None:
@@ -54,7 +55,8 @@ def _collect(group: EnvGroup, planner, interaction, noise: torch.Tensor) -> Roll
     std = planner.log_std.exp()
     for t in range(steps):
         sensor, ped, goal = (torch.from_numpy(a[t]) for a in (r.sensor, r.ped, r.goal))
-        mean, value = planner(sensor, ped, goal)
+        mean = planner.action_mean(sensor, ped, goal)
+        value = critic(sensor, ped, goal)[1]
         scale = std.expand_as(mean)
         action = noise[t] * scale + mean  # torch.normal(mean, scale): noise · scale + mean
         r.logp[t] = Normal(mean, scale, validate_args=False).log_prob(action).sum(-1).numpy()
@@ -73,6 +75,6 @@ def _collect(group: EnvGroup, planner, interaction, noise: torch.Tensor) -> Roll
             obs = env.observe()
             after[0][k], after[1][k], after[2][k] = obs.sensor_map[0], obs.ped_map[0], obs.goal[0]
     last = (torch.from_numpy(a) for a in group.next_obs)
-    r.value[steps] = planner(*last)[1].numpy()
+    r.value[steps] = critic(*last)[1].numpy()
     r.episodes = [e.episode for e in envs]
     return r

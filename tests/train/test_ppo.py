@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
+from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
@@ -80,6 +81,27 @@ def test_an_environment_beeps_as_the_robot_does():
     assert _beeps_of_one_step(EASY_ENV, 4, near) == 0
 
 
+def _reward_of_standing_still(obstacles: Obstacles | None) -> float:
+    env = Env(EASY_ENV, 1, 2)
+    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), obstacles=obstacles, params=EASY)
+    env.runner = Episode(world, env.interaction, EASY_ENV.beep)
+    env.goal_distance = 3.0
+    reward, info = env.step(0.0, 0.0, 0.0)
+    assert info is None
+    return reward
+
+
+def test_standing_close_to_an_obstacle_costs():
+    r = EASY_ENV.reward
+    assert _reward_of_standing_still(None) == pytest.approx(r.step)
+    # a pillar whose surface is 0.1 m from the robot's body, beside it
+    pillar_at = EASY.robot_radius + 0.1 + 0.2
+    near = _reward_of_standing_still(Obstacles(circles=[[0.0, pillar_at, 0.2]]))
+    assert near == pytest.approx(r.step - r.obs_near_weight * (r.obs_near_distance - 0.1))
+    far = _reward_of_standing_still(Obstacles(circles=[[0.0, pillar_at + 0.5, 0.2]]))
+    assert far == pytest.approx(r.step)
+
+
 def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
     torch.manual_seed(0)
     planner, interaction = build_networks("compact", 3)
@@ -125,12 +147,15 @@ def test_rollout_actions_are_what_normal_sample_draws():
 def test_rollouts_over_workers_match_in_process_rollouts():
     config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=2))
     planner, interaction = build_networks("compact", 1)
+    critic = build_networks("compact", 2)[0]
     noise = torch.randn(12, 4, 2, generator=torch.Generator().manual_seed(4))
     results = []
     for workers in (0, 2):
         envs = VecEnv(config, 4, workers)
         try:
-            results.append([envs.rollout(planner, interaction, noise[k : k + 6]) for k in (0, 6)])
+            results.append(
+                [envs.rollout(planner, critic, interaction, noise[k : k + 6]) for k in (0, 6)]
+            )
             assert envs.episodes == results[-1][-1].episodes
         finally:
             envs.close()
@@ -147,18 +172,23 @@ def test_rollouts_over_workers_match_in_process_rollouts():
     # the second rollout starts where the first left off, not from a fresh observation
     assert not np.array_equal(results[0][1].sensor[0], first.sensor[0])
     # step 0 of the first rollout: the planner's mean moved by its std times the noise
+    # and the critic, not the planner's own value head, valued the state
+    obs = [torch.from_numpy(a[0]) for a in (first.sensor, first.ped, first.goal)]
     with torch.no_grad():
-        mean, _ = planner(*(torch.from_numpy(a[0]) for a in (first.sensor, first.ped, first.goal)))
+        mean, own_value = planner(*obs)
         expected = noise[0] * planner.log_std.exp() + mean
+        value = critic(*obs)[1]
     np.testing.assert_allclose(first.action[0], expected.numpy(), atol=1e-6)
+    np.testing.assert_allclose(first.value[0], value.numpy(), atol=1e-6)
+    assert not np.allclose(first.value[0], own_value.numpy(), atol=1e-3)
 
 
 def test_a_group_renders_each_observation_once():
     group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
     planner, interaction = build_networks("compact", 1)
-    first = collect(group, planner, interaction, torch.zeros(3, 2, 2))
+    first = collect(group, planner, planner, interaction, torch.zeros(3, 2, 2))
     kept = tuple(a.copy() for a in group.next_obs)
-    second = collect(group, planner, interaction, torch.zeros(1, 2, 2))
+    second = collect(group, planner, planner, interaction, torch.zeros(1, 2, 2))
     for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
         assert np.array_equal(a, b)
     assert first.reward.shape == (3, 2)
