@@ -13,11 +13,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from sli.models import ARCHS, build_networks, make_provenance, save_checkpoint
 from sli.options.numbers import SEED_MAX, integer
 from sli.options.parser import OneLineParser
 from sli.train.cluster import ClusterUnavailable, exit_now
-from sli.train.commands import UsageError, add_commands
+from sli.train.commands import ARCH_CHOICES, UsageError, add_commands
 from sli.train.legs import add_legs_command
 from sli.train.processes import WorkerLost
 
@@ -41,7 +40,7 @@ def _add_init(sub: argparse._SubParsersAction) -> None:
         "same weights. Use it to test export and the runtime before training.",
     )
     p.add_argument(
-        "--arch", choices=sorted(ARCHS), default="compact", help="network widths (default: compact)"
+        "--arch", choices=ARCH_CHOICES, default="compact", help="network widths (default: compact)"
     )
     p.add_argument(
         "--seed",
@@ -54,6 +53,8 @@ def _add_init(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_init(args: argparse.Namespace, command: str) -> None:
+    from sli.models import build_networks, make_provenance, save_checkpoint
+
     out: Path = args.output
     if not out.parent.is_dir():
         raise UsageError(f"{out}: directory {out.parent} does not exist")

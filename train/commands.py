@@ -15,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sli.models import ARCHS
 from sli.options.numbers import SEED_MAX, integer
 from sli.train.arrays import DataError
 from sli.train.processes import MAX_WORKERS
 
+# The names of `sli.models.ARCHS`, spelled out so that parsing the command line does not load
+# torch: an unreachable --ray address is refused before that (a test checks they agree).
+ARCH_CHOICES = ("compact", "paper")
 MAX_PPO_ITERATIONS = 10**6
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
 MAX_LABEL_INDEX = 10**9  # beyond any label file's length
@@ -52,7 +54,7 @@ def _add_all(sub) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--smoke", action="store_true", help="tiny sizes (CI, minutes)")
-    p.add_argument("--arch", choices=sorted(ARCHS), default="compact")
+    p.add_argument("--arch", choices=ARCH_CHOICES, default="compact")
     p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
     p.add_argument(
         "--workers",
@@ -77,11 +79,11 @@ def _add_all(sub) -> None:
 def _run_all(args: argparse.Namespace, command: str) -> None:
     import dataclasses
 
-    from sli.train.pipeline import PipelineConfig, run_pipeline
-
     if args.out.exists() and not args.out.is_dir():
         raise _usage(f"{args.out}: not a directory")
     workers = _workers(args.workers, args.ray)
+    from sli.train.pipeline import PipelineConfig, run_pipeline  # torch: after the checks
+
     config = PipelineConfig.smoke() if args.smoke else PipelineConfig()
     config = dataclasses.replace(
         config, arch=args.arch, seed=args.seed, workers=workers, ray=args.ray
