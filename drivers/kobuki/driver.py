@@ -233,9 +233,11 @@ class KobukiDriver:
             self._lose(KobukiError(f"cannot open Kobuki port {self.port}: {e}"))
             return
         with self._lock:
+            previous = self._detail
             out = self._session.open(time.monotonic_ns())
+            self._detail = _detail_after(out, previous)
         try:
-            self._apply(out)
+            self._apply(out, previous_detail=previous)
         except (serial.SerialException, OSError) as e:
             self._lose(KobukiError(f"link error on {self.port}: {e}"))
 
@@ -257,15 +259,20 @@ class KobukiDriver:
             self._tap("rx", stamp, data)
         if self._stop.is_set():
             return
+        # The detail changes under the same lock as the session's `connected`, so that link()
+        # never pairs a lost link with the detail of the connection it lost.
         with self._lock:
-            was_connected = self._session.connected
+            was_connected, previous = self._session.connected, self._detail
             out = self._session.feed(data, stamp)
-        self._apply(out, was_connected)
+            self._detail = _detail_after(out, previous)
+        self._apply(out, was_connected, previous)
 
-    def _apply(self, out: KobukiOutput, was_connected: bool = False) -> None:
-        """Write what the session asked for; act on its events. A session that gave up on the
-        link has said its last words (a stop) already: those are written if the port still
-        takes them, and the port is closed."""
+    def _apply(
+        self, out: KobukiOutput, was_connected: bool = False, previous_detail: str = ""
+    ) -> None:
+        """Write what the session asked for; act on its events (whose detail is set already).
+        A session that gave up on the link has said its last words (a stop) already: those are
+        written if the port still takes them, and the port is closed."""
         ended = next((e for e in out.events if e.kind in ("lost", "refused")), None)
         for frame in out.writes:
             if ended is None:
@@ -275,18 +282,19 @@ class KobukiDriver:
                     self._write(frame)
         for event in out.events:
             if event.kind == "connected":
-                with self._lock:
-                    self._detail = f"connected: {event.detail}"
                 log.info("Kobuki on %s: %s", self.port, event.detail)
                 self._first_outcome.set()
         if ended is not None:
             error = FirmwareRefused if ended.kind == "refused" else KobukiError
-            self._lose(error(ended.detail), was_connected)
+            self._lose(error(ended.detail), was_connected, previous_detail)
 
-    def _lose(self, error: KobukiError, was_connected: bool | None = None) -> None:
+    def _lose(
+        self, error: KobukiError, was_connected: bool | None = None, previous_detail: str = ""
+    ) -> None:
         """A connection attempt failed or the link broke: report it at once (the first failure
-        ends start()), close the port and let the retry loop reconnect."""
-        if self._detail != str(error) and self._first_outcome.is_set():
+        ends start()), close the port and let the retry loop reconnect. `previous_detail`: the
+        detail before the failure, when the caller has set it already."""
+        if (previous_detail or self._detail) != str(error) and self._first_outcome.is_set():
             log.warning("%s", error)  # a failure of start() is its caller's to report
         if was_connected is None:
             was_connected = self._session.connected
@@ -335,3 +343,13 @@ class KobukiDriver:
         self._close_port()
         with self._lock:
             self._detail = "closed"
+
+
+def _detail_after(out: KobukiOutput, detail: str) -> str:
+    """The link's detail once the session's events are applied."""
+    for event in out.events:
+        if event.kind == "connected":
+            detail = f"connected: {event.detail}"
+        elif event.kind in ("lost", "refused"):
+            detail = event.detail
+    return detail

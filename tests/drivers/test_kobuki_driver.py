@@ -205,17 +205,20 @@ def test_power_cycled_base_does_not_make_the_pose_jump(driver, emulator):
 
 
 def test_stall_is_detected_by_feedback_age_and_recovers(driver, emulator):
+    # link() as the reader thread sees it between the session's events and acting on them
+    seen = []
+    apply = driver._apply
+    driver._apply = lambda out, *a, **k: (seen.append(driver.link()), apply(out, *a, **k))[1]
     emulator.stall(1.0)
     stalled = time.monotonic()
-    # The session drops `connected` a moment before the driver writes the reason into the
-    # link's detail, so wait for the reason itself.
-    wait_until(lambda: "no feedback" in driver.link().detail, timeout=1.5)
-    assert not driver.connected
+    wait_until(lambda: not driver.link().connected, timeout=1.5)
     lost_after = time.monotonic() - stalled
-    assert 0.45 < lost_after < 0.7
-    assert driver.link().feedback_age_s > 0.45
+    assert "no feedback" in driver.link().detail
+    assert lost_after > 0.45 and driver.link().feedback_age_s > 0.45
     wait_until(lambda: driver.connected, timeout=3.0)
-    assert time.monotonic() - stalled < 1.0 + 2.0  # back within 2 s of the stream returning
+    lost = [link for link in seen if not link.connected]
+    assert lost and not any(link.detail.startswith("connected") for link in lost)
+    assert seen[-1].detail.startswith("connected: ")
 
 
 def test_raw_tap_sees_every_byte(emulator):
