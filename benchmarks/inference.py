@@ -5,12 +5,18 @@ torch eager against onnxruntime FP32 (and int8 QDQ), as the robot runs it (one c
 
 Prints median and p99 per engine, the model's MFLOPs per call (multiply-adds counted as two
 FLOPs, convolutions and fully-connected layers only) and the GFLOP/s the ORT median implies.
+Then the ORT calls under the loop's conditions, against back to back: after streaming 64 MB
+through the caches (what the simulator, the observation builder and the drivers do between two
+inferences) and after sleeping to the next 60 Hz deadline (the loop idles most of each period,
+and whatever runs meanwhile takes the caches).
 The last line is exactly `torch_ms=<median> ort_ms=<median> speedup=<torch/ort>`.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import time
 from collections.abc import Callable
 
@@ -36,6 +42,24 @@ def time_calls(call: Callable[[], object], runs: int, warmup: int) -> np.ndarray
         start = time.perf_counter_ns()
         call()
         times[i] = (time.perf_counter_ns() - start) / 1e6
+    return times
+
+
+EVICT = np.ones(64 * 2**20 // 8)  # 64 MB, more than the last-level cache
+PERIOD_S = 1 / 60
+
+
+def time_in_loop_conditions(call: Callable[[], object], runs: int) -> dict[str, np.ndarray]:
+    """Per-call wall time in ms back to back, after evicting the caches, after a sleep."""
+    before = {"back to back": lambda: None, "after 64 MB": EVICT.sum}
+    before["after a sleep"] = lambda: time.sleep(PERIOD_S)
+    times = {name: np.empty(runs) for name in before}
+    for i in range(runs):
+        for name, prepare in before.items():
+            prepare()
+            start = time.perf_counter_ns()
+            call()
+            times[name][i] = (time.perf_counter_ns() - start) / 1e6
     return times
 
 
@@ -67,7 +91,7 @@ def ort_session(model_bytes: bytes) -> ort.InferenceSession:
 
 def summary(name: str, times: np.ndarray) -> str:
     return (
-        f"{name:<14} median {np.median(times):7.3f} ms   p99 {np.percentile(times, 99):7.3f} ms"
+        f"{name:<28} median {np.median(times):7.3f} ms   p99 {np.percentile(times, 99):7.3f} ms"
         f"   ({len(times)} runs)"
     )
 
@@ -78,6 +102,9 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--no-int8", action="store_true", help="skip the int8 QDQ model")
+    parser.add_argument(
+        "--loop-runs", type=int, default=300, help="calls per loop condition (default 300)"
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(1)
@@ -93,12 +120,15 @@ def main() -> None:
         torch_ms = time_calls(lambda: policy(*example), args.runs, args.warmup)
     session = ort_session(fp32)
     ort_ms = time_calls(lambda: session.run(list(OUTPUT_NAMES), feeds), args.runs, args.warmup)
+    engines = {"ort fp32": session}
 
     print(
-        f"paper fused policy, batch 1, 1 thread; torch {torch.__version__}, "
+        f"{args.arch} fused policy, batch 1, 1 thread; torch {torch.__version__}, "
         f"onnxruntime {ort.__version__}"
     )
-    print(f"model: {mflops:.1f} MFLOPs per call")
+    print(
+        f"model: {mflops:.1f} MFLOPs per call; machine: {platform.machine()}, {os.cpu_count()} CPUs"
+    )
     print(summary("torch eager", torch_ms))
     print(summary("ort fp32", ort_ms))
     if not args.no_int8:
@@ -106,6 +136,15 @@ def main() -> None:
         int8 = ort_session(quantize_int8(fp32, random_probes(32, seed=1)))
         int8_ms = time_calls(lambda: int8.run(list(OUTPUT_NAMES), feeds), args.runs, args.warmup)
         print(summary("ort int8 qdq", int8_ms))
+        engines["ort int8 qdq"] = int8
+    for engine, engine_session in engines.items():
+        conditions = time_in_loop_conditions(
+            lambda e=engine_session: e.run(list(OUTPUT_NAMES), feeds), args.loop_runs
+        )
+        hot = float(np.median(conditions["back to back"]))
+        for name, times in conditions.items():
+            ratio = np.median(times) / hot
+            print(f"{summary(f'{engine}, {name}', times)}   {ratio:.2f}x back to back")
     torch_median, ort_median = float(np.median(torch_ms)), float(np.median(ort_ms))
     print(f"ort fp32 throughput: {mflops / ort_median:.1f} GFLOP/s at the median")
     speedup = torch_median / ort_median
