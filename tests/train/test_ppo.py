@@ -136,6 +136,19 @@ def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
     assert success_rate(trained) >= 0.5
 
 
+def test_a_ppo_state_without_a_critic_is_refused_in_one_line(tmp_path):
+    planner, interaction = build_networks("compact", 3)
+    init = tmp_path / "init.pt"
+    save_checkpoint(init, planner, interaction, make_provenance("test", 0))
+    (tmp_path / "ckpt").mkdir()
+    state = tmp_path / "ckpt/ppo_state.pt"
+    torch.save({"planner": planner.state_dict(), "iteration": 3}, state)  # an older layout
+    with pytest.raises(SystemExit) as refused:
+        train_ppo(init, tmp_path, PPOConfig.smoke(), seed=0, workers=0, command="test")
+    assert str(refused.value) == f"{state}: written before PPO had its own critic; delete it"
+    assert not (tmp_path / "ckpt/ppo.pt").exists() and not (tmp_path / "ppo_log.csv").exists()
+
+
 def test_rollout_actions_are_what_normal_sample_draws():
     mean, std = torch.rand(4, 2), torch.tensor([0.1, 0.3])
     torch.manual_seed(3)
