@@ -4,16 +4,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import nn
 
 
 def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
-    """Conv3x3 (same padding) -> ReLU -> MaxPool2, once per entry of `channels`."""
+    """Conv3x3 (same padding) -> ReLU -> MaxPool2, once per entry of `channels`.
+
+    The weights are channels-last: oneDNN runs these few-channel convolutions faster in that
+    layout on CPU, forward and backward (benchmarks/train.py). The exported graph is the same.
+    """
     layers: list[nn.Module] = []
     for out in channels:
         layers += [nn.Conv2d(in_channels, out, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
         in_channels = out
-    return nn.Sequential(*layers)
+    return nn.Sequential(*layers).to(memory_format=torch.channels_last)
 
 
 def conv_stack_output_size(map_size: int, channels: Sequence[int]) -> int:
