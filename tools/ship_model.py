@@ -1,7 +1,7 @@
 """Make a training run's exported model the package's default, with its provenance file.
 
-    .venv/bin/python tools/ship_model.py RUN_DIR [--stage imitation|ppo] [--table TABLE.json]
-                                         [--into DIR]
+    .venv/bin/python tools/ship_model.py RUN_DIR [--stage imitation|ppo|final]
+                                         [--table TABLE.json] [--into DIR]
 
 RUN_DIR is an `sli-train all --out RUN_DIR` directory. The model is loaded by the runtime's
 policy loader first (a model the robot would refuse is never shipped); then `default.onnx` and
@@ -28,6 +28,8 @@ MODELS = Path(__file__).resolve().parent.parent / "runtime" / "models"
 def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dict:
     summary = json.loads((run / "summary.json").read_text())
     config = summary["config"]
+    # The final model's SLI was trained again, on the PPO planner's situations.
+    sl = "sl_ppo" if stage == "final" else "sl"
     doc = {
         "file_sha256": policy.metadata["file_sha256"],
         "stage": stage,
@@ -35,12 +37,12 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
         "seed": config["seed"],
         "arch": config["arch"],
         "stages_seconds": {k: v["seconds"] for k, v in summary["stages"].items()},
-        "sl_held_out": summary["sl"]["test"],
-        "label_balance": summary["sl"]["balance"],
-        "ppo": summary.get("ppo") if stage == "ppo" else None,
+        "sl_held_out": summary[sl]["test"],
+        "label_balance": summary[sl]["balance"],
+        "ppo": summary.get("ppo") if stage != "imitation" else None,
         "model_card": "MODEL_CARD.md",
     }
-    if stage == "ppo":
+    if stage != "imitation":
         # A resumed PPO stage times its last call only; its log has every iteration's time.
         with open(run / "ppo_log.csv", newline="") as f:
             wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
@@ -68,7 +70,7 @@ def replace(path: Path, write) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="an sli-train all output directory")
-    parser.add_argument("--stage", choices=("imitation", "ppo"), default="imitation")
+    parser.add_argument("--stage", choices=("imitation", "ppo", "final"), default="imitation")
     parser.add_argument("--table", type=Path, help="sli-eval --table --json output")
     parser.add_argument("--into", type=Path, default=MODELS, help="default: runtime/models")
     args = parser.parse_args()

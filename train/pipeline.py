@@ -12,6 +12,10 @@ interrupted run continues where it stopped):
 5. sl       ckpt/imitation.pt, sl_metrics.json   SLI supervised training, held-out metrics
 6. export   model_imitation.onnx          sli-export of planner + SLI
 7. ppo      ckpt/ppo.pt, ppo_log.csv, curves.png, model_ppo.onnx  PPO with SLI in the loop
+8. relabel  data/labels_ppo.npz           SLI situations again, from episodes driven by the PPO
+                                          planner, labelled under its commands
+9. sl_ppo   ckpt/final.pt, sl_ppo_metrics.json   a new SLI trained on them, beside the PPO planner
+10. export_final  model_final.onnx        sli-export of the PPO planner + that SLI
 
 `summary.json` collects class balance, SL metrics, PPO figures and the time of every stage.
 """
@@ -46,6 +50,8 @@ MAX_LABEL_BATCHES = 4
 # TRAIN_SEED_BASE + r * ROUND_SEED_STRIDE; the oracle's situations start at LABEL_SEED_BASE.
 ROUND_SEED_STRIDE = 100_000
 LABEL_SEED_BASE = TRAIN_SEED_BASE + 900_000
+# The relabel stage's situations, driven by the PPO planner, come from seeds of their own.
+RELABEL_SEED_BASE = LABEL_SEED_BASE + 50_000
 
 
 @dataclass(frozen=True)
@@ -81,6 +87,11 @@ class PipelineConfig:
                 f"{self.dagger_rounds} DAgger rounds of {per_round} episodes reach seed {end}, "
                 f"into the PPO ({self.ppo.env.seed_base}+) or label ({LABEL_SEED_BASE}+) seeds"
             )
+        if MAX_LABEL_BATCHES * self.label_episodes > RELABEL_SEED_BASE - LABEL_SEED_BASE:
+            raise ValueError(
+                f"{MAX_LABEL_BATCHES} label batches of {self.label_episodes} episodes reach "
+                f"into the relabel seeds ({RELABEL_SEED_BASE}+)"
+            )
         if self.ppo.env.seed_end > LABEL_SEED_BASE:
             raise ValueError(
                 f"PPO seeds may reach {self.ppo.env.seed_end - 1}, into the label seeds "
@@ -101,6 +112,17 @@ class PipelineConfig:
             sl=SLConfig(epochs=3),
             ppo=PPOConfig.smoke(),
         )
+
+
+@dataclass(frozen=True)
+class SLStage:
+    """Where one SLI training reads and writes: labels under data/, the checkpoint under ckpt/,
+    and the seeds of the episodes its situations come from."""
+
+    labels: str
+    checkpoint: str
+    metrics: str
+    seed_base: int
 
 
 def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
@@ -139,8 +161,9 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
             lambda r=r, prev=previous, c=dagger_cfg: _dagger(out, r, prev, config, c, command),
         )
         previous = out / f"ckpt/dagger{r}.pt"
-    stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, config))
-    stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, config, command))
+    imitation = SLStage("labels.npz", "imitation.pt", "sl_metrics.json", LABEL_SEED_BASE)
+    stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, imitation, config))
+    stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, imitation, config, command))
     stage(
         "export",
         out / "model_imitation.onnx",
@@ -151,6 +174,16 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         "export_ppo",
         out / "model_ppo.onnx",
         lambda: _export(out / "ckpt/ppo.pt", out / "model_ppo.onnx"),
+    )
+    # The SLI above learned the imitation planner's situations; the PPO planner meets others.
+    ppo = out / "ckpt/ppo.pt"
+    final = SLStage("labels_ppo.npz", "final.pt", "sl_ppo_metrics.json", RELABEL_SEED_BASE)
+    stage("relabel", out / "data/labels_ppo.npz", lambda: _labels(out, ppo, final, config))
+    stage("sl_ppo", out / "ckpt/final.pt", lambda: _sl(out, ppo, final, config, command))
+    stage(
+        "export_final",
+        out / "model_final.onnx",
+        lambda: _export(out / "ckpt/final.pt", out / "model_final.onnx"),
     )
     return summary
 
@@ -203,14 +236,14 @@ def _dagger(
     return {**result, "loss": losses}
 
 
-def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
+def _labels(out: Path, planner_ckpt: Path, sl_stage: SLStage, config: PipelineConfig) -> dict:
     cfg = CollectConfig(sli_prob=config.label_prob, bc_stride=10**9)
     driver = PlannerDriver(load_checkpoint(planner_ckpt).planner)
     batches, outcomes, n, episodes = [], [], 0, 0
     # Episodes that end early (a collision) hold fewer situations: batches of label_episodes
     # per scenario run until there are sl_samples.
     for batch in range(MAX_LABEL_BATCHES):
-        base = LABEL_SEED_BASE + batch * config.label_episodes
+        base = sl_stage.seed_base + batch * config.label_episodes
         jobs = episode_jobs(SCENARIOS, config.label_episodes, base)
         bar = Progress(f"oracle labels, batch {batch + 1}", len(jobs))
         _, labels, done = collect(jobs, cfg, driver, _workers(config), progress=bar.update)
@@ -224,7 +257,7 @@ def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
     if n > config.sl_samples:
         keep = np.sort(np.random.default_rng(config.seed).permutation(n)[: config.sl_samples])
         labels = arrays.take(labels, keep)
-    save_labels(out / "data/labels.npz", labels)
+    save_labels(out / "data" / sl_stage.labels, labels)
     balance = class_balance(labels)
     log(f"labels: {balance}")
     return {
@@ -235,8 +268,10 @@ def _labels(out: Path, planner_ckpt: Path, config: PipelineConfig) -> dict:
     }
 
 
-def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> dict:
-    labels = load_labels(out / "data/labels.npz")
+def _sl(
+    out: Path, planner_ckpt: Path, sl_stage: SLStage, config: PipelineConfig, command: str
+) -> dict:
+    labels = load_labels(out / "data" / sl_stage.labels)
     balance = class_balance(labels)
     train, test = split_by_episode(labels, config.sl.held_out, config.seed)
     fit, validation = split_by_episode(train, config.sl.validation, config.seed + 1)
@@ -260,10 +295,10 @@ def _sl(out: Path, planner_ckpt: Path, config: PipelineConfig, command: str) -> 
         "first_loss": losses[0],
     }
     log(f"sl held-out: {metrics['test']}")
-    _write_json(out / "sl_metrics.json", {"balance": balance, **metrics})
+    _write_json(out / sl_stage.metrics, {"balance": balance, **metrics})
     flat = {f"sli_test_{k}": float(v) for k, v in metrics["test"].items()}
     save_checkpoint(
-        out / "ckpt/imitation.pt",
+        out / "ckpt" / sl_stage.checkpoint,
         ckpt.planner,
         interaction,
         make_provenance(command, config.seed, flat),

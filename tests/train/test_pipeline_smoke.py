@@ -12,14 +12,28 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from locations import ROOT
 
+from sli.models import load_checkpoint
 from sli.runtime.policy import Policy
 from sli.train.envs import EnvConfig
 from sli.train.pipeline import LABEL_SEED_BASE, PipelineConfig
 from sli.train.ppo import PPOConfig
 
-STAGES = ["collect", "bc", "dagger1", "labels", "sl", "export", "ppo", "export_ppo"]
+STAGES = [
+    "collect",
+    "bc",
+    "dagger1",
+    "labels",
+    "sl",
+    "export",
+    "ppo",
+    "export_ppo",
+    "relabel",
+    "sl_ppo",
+    "export_final",
+]
 OUTPUTS = [
     "data/bc0.npz",
     "data/bc1.npz",
@@ -33,7 +47,16 @@ OUTPUTS = [
     "ppo_log.csv",
     "curves.png",
     "model_ppo.onnx",
+    "data/labels_ppo.npz",
+    "ckpt/final.pt",
+    "sl_ppo_metrics.json",
+    "model_final.onnx",
 ]
+
+
+def _same(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    pairs = zip(a.state_dict().values(), b.state_dict().values(), strict=True)
+    return all(torch.equal(x, y) for x, y in pairs)
 
 
 def _train(out: Path) -> subprocess.CompletedProcess:
@@ -62,12 +85,16 @@ def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
 
     shipped = tmp_path / "shipped"
     shipped.mkdir()
-    done = _ship(str(out), "--stage", "ppo", "--into", str(shipped))
+    done = _ship(str(out), "--stage", "final", "--into", str(shipped))
     assert done.returncode == 0, done.stderr
     policy = Policy.load(shipped / "default.onnx")
     doc = json.loads((shipped / "default.json").read_text())
     assert doc["file_sha256"] == policy.metadata["file_sha256"]
-    assert doc["stage"] == "ppo" and doc["ppo"] is not None and doc["arch"] == "compact"
+    assert doc["stage"] == "final" and doc["ppo"] is not None and doc["arch"] == "compact"
+    assert doc["sl_held_out"] == summary["sl_ppo"]["test"]
+    # the final model: PPO's planner, beside an SLI trained again on that planner's situations
+    ppo, final = (load_checkpoint(out / f"ckpt/{n}.pt") for n in ("ppo", "final"))
+    assert _same(final.planner, ppo.planner) and not _same(final.interaction, ppo.interaction)
     assert set(doc["stages_seconds"]) == set(STAGES)
     # the resumed PPO stage is timed by its iterations, not by the call that found them done
     with open(out / "ppo_log.csv", newline="") as f:
@@ -108,3 +135,9 @@ def test_ppo_seeds_may_not_reach_the_label_seeds():
     late = PPOConfig(env=EnvConfig(seed_end=LABEL_SEED_BASE + 1))
     with pytest.raises(ValueError, match=r"PPO seeds may reach 1900000, into the label seeds"):
         PipelineConfig(ppo=late)
+
+
+def test_label_batches_may_not_reach_the_relabel_seeds():
+    assert PipelineConfig(label_episodes=12_500).label_episodes == 12_500
+    with pytest.raises(ValueError, match=r"4 label batches of 12501 episodes reach into the rel"):
+        PipelineConfig(label_episodes=12_501)
