@@ -16,7 +16,8 @@ end or with a non-zero code, and uncaught exceptions in this script's emulator t
 unsafe: non-zero commands during an outage (a stalled or unplugged device, a latched e-stop)
 once its grace time has passed (the safety timeout that applies, plus 0.1 s), as the runtime
 published them and as the emulated base received them. rss_growth_mb_per_h: least-squares
-slope of the runtime's resident memory after the first quarter of the run (at most 60 s).
+slope of the runtime's resident memory (VmRSS) after the first quarter of the run (at most
+60 s); the slopes of its private, file-backed and shared parts are printed above it.
 
     nice -n 10 .venv/bin/python benchmarks/soak.py [--minutes 10]
 """
@@ -203,14 +204,21 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
-def rss_mb(pid: int) -> float | None:
+# VmRSS and its parts: private memory, mapped files (code pages count once touched) and shared
+# memory (zenoh's shared-memory segments count as their pages are used).
+RSS_FIELDS = ("VmRSS", "RssAnon", "RssFile", "RssShmem")
+
+
+def rss_mb(pid: int) -> dict[str, float] | None:
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
     except OSError:
         return None
-    return None
+    fields = dict(line.split(":", 1) for line in lines if ":" in line)
+    try:
+        return {k: int(fields[k].split()[0]) / 1024 for k in RSS_FIELDS}
+    except (KeyError, ValueError, IndexError):
+        return None
 
 
 def growth_mb_per_h(samples: list[tuple[float, float]], warmup_s: float) -> float:
@@ -276,7 +284,7 @@ def main() -> int:
                 sys.exit(f"soak: the runtime did not start; stderr:\n{err_path.read_text()}")
 
             start = time.monotonic()
-            rss: list[tuple[float, float]] = []
+            rss: list[tuple[float, dict[str, float]]] = []
             k = 0
             ended_early = False
             while (elapsed := time.monotonic() - start) < run_s:
@@ -309,7 +317,8 @@ def main() -> int:
 
     escaped = count_escapes(stderr) + len(harness_errors) + (ended_early or code != 0)
     published, base = soak.unsafe()
-    growth = growth_mb_per_h(rss, warmup_s=min(60.0, run_s / 4))
+    warmup_s = min(60.0, run_s / 4)
+    growths = {k: growth_mb_per_h([(t, m[k]) for t, m in rss], warmup_s) for k in RSS_FIELDS}
     latencies = soak.latencies()
     ticks = int(report.get("ticks", 0))
 
@@ -338,7 +347,13 @@ def main() -> int:
             f"overruns {report.get('overruns')}"
         )
     if rss:
-        print(f"runtime RSS: {rss[0][1]:.1f} MB at start, {rss[-1][1]:.1f} MB at the end")
+        first, last = rss[0][1], rss[-1][1]
+        print(f"runtime RSS: {first['VmRSS']:.1f} MB at start, {last['VmRSS']:.1f} MB at the end")
+        parts = ", ".join(
+            f"{k} {first[k]:.1f} -> {last[k]:.1f} MB ({growths[k]:+.2f} MB/h)"
+            for k in RSS_FIELDS[1:]
+        )
+        print(f"  of which {parts}")
     if recording is not None:
         state = "finished" if recording.finished else "cut short"
         print(f"recording: {record_mb:.1f} MB, {state}, {recording.duration_s:.0f} s")
@@ -350,7 +365,7 @@ def main() -> int:
         )
     print(
         f"ticks={ticks} faults={sum(soak.faults.values())} escaped={escaped} "
-        f"unsafe={published + base} rss_growth_mb_per_h={growth:.2f}"
+        f"unsafe={published + base} rss_growth_mb_per_h={growths['VmRSS']:.2f}"
     )
     return 0
 
