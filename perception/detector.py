@@ -26,6 +26,6 @@ class LegDetector:
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> Legs:
         clusters = self.segmenter(ranges, angles)
-        prob = self.classifier.probabilities(cluster_features(clusters))
+        prob = self.classifier.probabilities(cluster_features(clusters, angles))
         leg = prob >= self.classifier.threshold
         return Legs(centroids(clusters)[leg], prob[leg], len(clusters), clusters.dropped)

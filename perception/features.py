@@ -1,9 +1,13 @@
 """Geometric features of laser clusters, computed for all clusters of a scan at once.
 
-Every feature is in metres (or a ratio) and independent of the beam spacing, so one classifier
-serves the 0.25° UTM-30LX, the 0.35° recordings and the 0.36° URG-04LX alike. Per-cluster sums
-come from `np.add.reduceat` over the points, so the cost grows with the number of points, not
-with a Python loop over clusters.
+The shape features are in metres (or ratios) and independent of the beam spacing. Two count the
+beams (the points of the cluster, and the beams its width spans at its range, from the scan's
+mean angular spacing), so the classifier is trained on scans of both the 0.25° UTM-30LX (the
+simulator) and the 0.35° recordings. Three describe the cluster's context in its scan: the
+distance to the nearest and the second-nearest other leg-sized cluster (a person's other leg is
+about 0.3 m away) and that neighbour's width. Per-cluster sums come from `np.add.reduceat` over
+the points and the context from one distance matrix of the (at most 256) clusters, so the cost
+grows with the number of points, not with a Python loop over clusters.
 """
 
 from __future__ import annotations
@@ -27,13 +31,29 @@ FEATURE_NAMES = (
     "inscribed_mean",  # mean angle first–point–last over the inner points (constant on an arc)
     "inscribed_std",  # its spread
     "path_ratio",  # length of the polyline through the points / width (jaggedness)
+    "points",  # number of points
+    "expected_beams",  # width / (range x mean beam spacing): the beams a solid cluster would get
+    "neighbour_distance",  # centroid distance to the nearest other leg-sized cluster (capped)
+    "neighbour2_distance",  # and to the second-nearest one
+    "neighbour_width",  # width of the nearest leg-sized cluster (0: none)
 )
 MAX_RADIUS_M = 1.0  # flat clusters fit huge circles; beyond this they are all "flat"
 MAX_GAP_M = 2.0
+LEG_WIDTH_M = (0.05, 0.35)  # a cluster this wide may be a leg (or two merged legs)
+MAX_NEIGHBOUR_M = 3.0
 
 
-def cluster_features(c: Clusters) -> np.ndarray:
-    """Features [k, len(FEATURE_NAMES)] float32 of the clusters `c`."""
+def beam_spacing(angles: np.ndarray) -> float:
+    """Mean angular spacing (rad) of a scan's beams, any geometry; 0 without two finite beams."""
+    a = np.asarray(angles, np.float64).ravel()
+    if len(a) >= 2 and np.isfinite(a[0]) and np.isfinite(a[-1]):
+        return abs(float(a[-1] - a[0])) / (len(a) - 1)
+    a = a[np.isfinite(a)]
+    return float(np.ptp(a)) / (len(a) - 1) if len(a) >= 2 else 0.0
+
+
+def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
+    """Features [k, len(FEATURE_NAMES)] float32 of the clusters `c` of a scan with beam `angles`."""
     k = len(c)
     if k == 0:
         return np.zeros((0, len(FEATURE_NAMES)), np.float32)
@@ -101,6 +121,29 @@ def cluster_features(c: Clusters) -> np.ndarray:
     out[:, 11] = a_mean
     out[:, 12] = np.sqrt(np.maximum(a_sq - a_mean * a_mean, 0.0))
     out[:, 13] = path / np.maximum(width, 1e-3)
+    out[:, 14] = c.counts
+    spacing = max(beam_spacing(angles), 1e-6)
+    out[:, 15] = width / (np.maximum(out[:, 0], 1e-3) * spacing)
+    out[:, 16:19] = _neighbours(cx, cy, width)
+    return out
+
+
+def _neighbours(cx: np.ndarray, cy: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """[k, 3]: distance to the nearest and the second-nearest other leg-sized cluster (capped at
+    MAX_NEIGHBOUR_M) and the nearest one's width (0 when there is none within the cap)."""
+    k = len(cx)
+    out = np.zeros((k, 3))
+    out[:, :2] = MAX_NEIGHBOUR_M
+    leg = np.flatnonzero((width >= LEG_WIDTH_M[0]) & (width <= LEG_WIDTH_M[1]))
+    if k < 2 or not len(leg):
+        return out
+    d = np.hypot(cx[:, None] - cx[leg][None], cy[:, None] - cy[leg][None])  # [k, leg]
+    d[leg, np.arange(len(leg))] = np.inf  # a cluster is not its own neighbour
+    order = np.argsort(d, axis=1)[:, :2]
+    rows = np.arange(k)[:, None]
+    nearest = np.minimum(d[rows, order], MAX_NEIGHBOUR_M)
+    out[:, : nearest.shape[1]] = nearest
+    out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[order[:, 0]]], 0.0)
     return out
 
 

@@ -75,7 +75,7 @@ def label_real(scans: list[AnnotatedScan], segmenter: Segmenter) -> tuple[np.nda
     feats, labels = [], []
     for scan in scans:
         clusters = segmenter(scan.ranges, scan.angles)
-        f = cluster_features(clusters)
+        f = cluster_features(clusters, scan.angles)
         if not len(scan.legs):
             feats.append(f)
             labels.append(np.zeros(len(f)))
@@ -123,7 +123,7 @@ def label_simulated(
     feats, labels = [], []
     for scan, legs in scans:
         clusters = segmenter(scan.ranges, scan.angles)
-        f = cluster_features(clusters)
+        f = cluster_features(clusters, scan.angles)
         if not len(f):
             continue
         c = centroids(clusters)

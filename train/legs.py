@@ -7,7 +7,12 @@ Training uses the simulator's two-leg pedestrians (random worlds, seeds from 100
 from the evaluation seeds) and the real annotated bags except the held-out ones: positive bag
 HELD_OUT_POSITIVE and the last HELD_OUT_NEGATIVE fraction of every negative topic. The network
 is a two-hidden-layer perceptron on `sli.perception.features`; its threshold is the lowest one
-that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN.
+that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN, counted on
+out-of-fold scores: the training negative scans (bag order: each topic in time order, the
+topics back to back) are cut into THRESHOLD_FOLDS contiguous blocks, and each block is scored by
+a network refitted without it (same seed, epochs and other data). The network's own scores of
+its training scans are too low a bar: that threshold lets 1.5-2.5 times the target through on
+held-out scans.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import argparse
 import itertools
 import json
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +49,7 @@ TARGET_FP_PER_SCAN = 0.3  # the issue's bound on false legs per negative scan
 REAL_SHARE = 0.7  # of the training loss: real clusters; the rest is simulated ones
 SIM_SEEDS = range(100_000, 100_150)
 HIDDEN = (32, 16)
+THRESHOLD_FOLDS = 5  # contiguous blocks of the training negative scans, for the threshold
 MAX_EPOCHS = 100_000  # full-batch steps; the bundled classifier took 300
 
 
@@ -150,31 +157,61 @@ def _fit(
     return LegClassifier(mean, scale, layers, 0.5)
 
 
-def _threshold(classifier: LegClassifier, neg_features: np.ndarray, neg_scans: int) -> float:
-    """The lowest threshold with at most TARGET_FP_PER_SCAN false legs per negative scan."""
-    prob = np.sort(classifier.probabilities(neg_features))[::-1]
+def threshold_at(probabilities: np.ndarray, neg_scans: int) -> float:
+    """The lowest threshold with at most TARGET_FP_PER_SCAN false legs per negative scan, given
+    the leg probabilities of every cluster of `neg_scans` negative scans."""
+    prob = np.sort(np.asarray(probabilities, np.float64))[::-1]
     allowed = int(TARGET_FP_PER_SCAN * neg_scans)
     threshold = float(prob[allowed]) if allowed < len(prob) else 0.05
     return float(np.clip(np.nextafter(threshold, 1.0), 0.05, 0.99))
+
+
+def fold_blocks(count: int, folds: int) -> list[range]:
+    """`folds` contiguous, nearly equal blocks of range(count) (fewer when count < folds)."""
+    edges = np.linspace(0, count, min(folds, count) + 1).round().astype(int)
+    return [range(a, b) for a, b in itertools.pairwise(edges)]
+
+
+def out_of_fold_probabilities(
+    fit: Callable[[np.ndarray], LegClassifier], negatives: Sequence[np.ndarray], folds: int
+) -> np.ndarray:
+    """Leg probabilities of the negative clusters, each block of scans scored by `fit(kept)`:
+    a classifier trained with the negative clusters of the other blocks only (`negatives`: one
+    feature array per scan, in time order)."""
+    dims = negatives[0].shape[1] if len(negatives) else 0
+    scores = []
+    for block in fold_blocks(len(negatives), folds):
+        kept = [f for i, f in enumerate(negatives) if i not in block]
+        left = [negatives[i] for i in block]
+        classifier = fit(np.concatenate(kept) if kept else np.zeros((0, dims), np.float32))
+        scores.append(classifier.probabilities(np.concatenate(left)))
+    return np.concatenate(scores) if scores else np.zeros(0)
 
 
 def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier, dict]:
     segmenter = Segmenter()
     train, held = split_real(data)
     fp, lp = label_real(train["positive"], segmenter)
-    fn, ln = label_real(train["negative"], segmenter)
+    negatives = [label_real([scan], segmenter)[0] for scan in train["negative"]]
+    fn = np.concatenate(negatives)
     from sli.sim.params import SimParams
 
     fs, ls = label_simulated(simulated_scans(SIM_SEEDS), segmenter, SimParams().leg_radius)
-    features = np.concatenate([fp, fn, fs]).astype(np.float32)
-    real = np.concatenate([lp, ln])
-    labels = np.concatenate([real, ls])
-    weights = np.concatenate([_balanced(real, REAL_SHARE), _balanced(ls, 1.0 - REAL_SHARE)])
-    classifier = _fit(features, labels, weights, seed, epochs)
-    classifier.threshold = _threshold(classifier, fn, len(train["negative"]))
+
+    def fit(neg: np.ndarray) -> LegClassifier:
+        features = np.concatenate([fp, neg, fs]).astype(np.float32)
+        real = np.concatenate([lp, np.zeros(len(neg))])
+        labels = np.concatenate([real, ls])
+        weights = np.concatenate([_balanced(real, REAL_SHARE), _balanced(ls, 1.0 - REAL_SHARE)])
+        return _fit(features, labels, weights, seed, epochs)
+
+    classifier = fit(fn)
+    in_sample = threshold_at(classifier.probabilities(fn), len(negatives))
+    oof = out_of_fold_probabilities(fit, negatives, THRESHOLD_FOLDS)
+    classifier.threshold = threshold_at(oof, len(negatives))
     counts = {
         "real_leg_clusters": int(lp.sum()),
-        "real_negative_clusters": len(ln),
+        "real_negative_clusters": len(fn),
         "sim_leg_clusters": int(ls.sum()),
         "sim_negative_clusters": int(len(ls) - ls.sum()),
     }
@@ -185,6 +222,10 @@ def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier,
         "hidden": list(HIDDEN),
         "real_share": REAL_SHARE,
         "target_false_legs_per_scan": TARGET_FP_PER_SCAN,
+        "threshold_rule": (
+            f"out-of-fold: {THRESHOLD_FOLDS} contiguous blocks of the training negative scans"
+        ),
+        "in_sample_threshold": round(in_sample, 4),
         "held_out_positive_bag": HELD_OUT_POSITIVE,
         "held_out_negative_fraction": HELD_OUT_NEGATIVE,
         "sim_seeds": [SIM_SEEDS.start, SIM_SEEDS.stop],
@@ -192,7 +233,15 @@ def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier,
     }
     figures = evaluate_real(LegDetector(classifier, segmenter), held["positive"], held["negative"])
     classifier.provenance["held_out"] = figures
+    detector = LegDetector(_with_threshold(classifier, in_sample), segmenter)
+    at_in_sample = evaluate_real(detector, held["positive"], held["negative"])
+    classifier.provenance["held_out_at_in_sample_threshold"] = at_in_sample
     return classifier, figures
+
+
+def _with_threshold(classifier: LegClassifier, threshold: float) -> LegClassifier:
+    layers = classifier.layers
+    return LegClassifier(classifier.mean, classifier.scale, layers, threshold)
 
 
 def _run(args: argparse.Namespace, command: str) -> None:

@@ -32,10 +32,12 @@ def test_held_out_real_scans_recall_and_false_legs(extract):
     print("held-out extract:", figures)
     assert figures["positive_scans"] == 30 and figures["negative_scans"] == 30
     assert figures["annotated_legs"] > 30
-    # Bounds below what the bundled model measures on this extract (the whole held-out set gives
-    # 0.43 and 0.45, short of the 0.9 / 0.3 targets: docs/perception.md); a broken pipeline ~0.
-    assert figures["recall"] >= 0.3
-    assert figures["false_legs_per_scan"] <= 1.0
+    # Bounds below what the bundled model measures on this extract: 0.22 recall (9 of 41 legs) at
+    # 0.10 false legs per scan. The whole held-out set (385 legs, 392 negative scans) gives 0.49
+    # and 0.28, short of the 0.9 recall target (docs/perception.md); a broken pipeline gives ~0
+    # recall, or, with the threshold of a broken rule, several false legs per scan.
+    assert figures["recall"] >= 0.15
+    assert figures["false_legs_per_scan"] <= 0.5
 
 
 def test_a_file_that_is_not_a_classifier_is_refused(tmp_path):
