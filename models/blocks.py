@@ -12,7 +12,7 @@ def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
     """Conv3x3 (same padding) -> ReLU -> MaxPool2, once per entry of `channels`.
 
     The weights are channels-last: oneDNN runs these few-channel convolutions faster in that
-    layout on CPU, forward and backward (benchmarks/train.py). The exported graph is the same.
+    layout on CPU, forward and backward (docs/experiments.md). The exported graph is the same.
     """
     layers: list[nn.Module] = []
     for out in channels:
