@@ -147,6 +147,10 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         _write_json(summary_path, summary)
         log(f"[{name}] finished in {time.monotonic() - start:.0f} s")
 
+    def export(name: str, model: str) -> None:
+        onnx = out / f"model_{model}.onnx"
+        stage(name, onnx, lambda: _export(out / f"ckpt/{model}.pt", onnx))
+
     collect_cfg = CollectConfig(
         sli_prob=0.0, beep=config.collect_beep, silent_prob=config.collect_silent_prob
     )
@@ -164,27 +168,15 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
     imitation = SLStage("labels.npz", "imitation.pt", "sl_metrics.json", LABEL_SEED_BASE)
     stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, imitation, config))
     stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, imitation, config, command))
-    stage(
-        "export",
-        out / "model_imitation.onnx",
-        lambda: _export(out / "ckpt/imitation.pt", out / "model_imitation.onnx"),
-    )
+    export("export", "imitation")
     stage("ppo", out / "ckpt/ppo.pt", lambda: _ppo(out, config, command))
-    stage(
-        "export_ppo",
-        out / "model_ppo.onnx",
-        lambda: _export(out / "ckpt/ppo.pt", out / "model_ppo.onnx"),
-    )
+    export("export_ppo", "ppo")
     # The SLI above learned the imitation planner's situations; the PPO planner meets others.
     ppo = out / "ckpt/ppo.pt"
     final = SLStage("labels_ppo.npz", "final.pt", "sl_ppo_metrics.json", RELABEL_SEED_BASE)
     stage("relabel", out / "data/labels_ppo.npz", lambda: _labels(out, ppo, final, config))
     stage("sl_ppo", out / "ckpt/final.pt", lambda: _sl(out, ppo, final, config, command))
-    stage(
-        "export_final",
-        out / "model_final.onnx",
-        lambda: _export(out / "ckpt/final.pt", out / "model_final.onnx"),
-    )
+    export("export_final", "final")
     return summary
 
 
