@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from sli.runtime.policy import Policy, PolicyError
@@ -25,11 +26,24 @@ from sli.runtime.policy import Policy, PolicyError
 MODELS = Path(__file__).resolve().parent.parent / "runtime" / "models"
 
 
+@dataclass(frozen=True)
+class Stage:
+    sl: str  # the summary entry of the SL training that made the model's SLI
+    ppo: bool  # whether its planner went through PPO
+
+
+STAGES = {
+    "imitation": Stage(sl="sl", ppo=False),
+    "ppo": Stage(sl="sl", ppo=True),
+    # The final model's SLI was trained again, on the PPO planner's situations.
+    "final": Stage(sl="sl_ppo", ppo=True),
+}
+
+
 def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dict:
     summary = json.loads((run / "summary.json").read_text())
     config = summary["config"]
-    # The final model's SLI was trained again, on the PPO planner's situations.
-    sl = "sl_ppo" if stage == "final" else "sl"
+    sl, ppo = STAGES[stage].sl, STAGES[stage].ppo
     doc = {
         "file_sha256": policy.metadata["file_sha256"],
         "stage": stage,
@@ -39,10 +53,10 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
         "stages_seconds": {k: v["seconds"] for k, v in summary["stages"].items()},
         "sl_held_out": summary[sl]["test"],
         "label_balance": summary[sl]["balance"],
-        "ppo": summary.get("ppo") if stage != "imitation" else None,
+        "ppo": summary.get("ppo") if ppo else None,
         "model_card": "MODEL_CARD.md",
     }
-    if stage != "imitation":
+    if ppo:
         # A resumed PPO stage times its last call only; its log has every iteration's time.
         with open(run / "ppo_log.csv", newline="") as f:
             wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
@@ -70,7 +84,7 @@ def replace(path: Path, write) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="an sli-train all output directory")
-    parser.add_argument("--stage", choices=("imitation", "ppo", "final"), default="imitation")
+    parser.add_argument("--stage", choices=tuple(STAGES), default="imitation")
     parser.add_argument("--table", type=Path, help="sli-eval --table --json output")
     parser.add_argument("--into", type=Path, default=MODELS, help="default: runtime/models")
     args = parser.parse_args()

@@ -141,3 +141,22 @@ def test_label_batches_may_not_reach_the_relabel_seeds():
     assert PipelineConfig(label_episodes=12_500).label_episodes == 12_500
     with pytest.raises(ValueError, match=r"4 label batches of 12501 episodes reach into the rel"):
         PipelineConfig(label_episodes=12_501)
+
+
+def test_shipping_a_stage_the_run_never_reached_is_one_line_and_writes_nothing(tmp_path):
+    run, into = tmp_path / "run", tmp_path / "into"
+    run.mkdir()
+    into.mkdir()
+    shutil.copyfile(ROOT / "runtime" / "models" / "default.onnx", run / "model_imitation.onnx")
+    summary = {"command": "sli-train all", "config": {"seed": 0, "arch": "compact"}, "stages": {}}
+    (run / "summary.json").write_text(json.dumps(summary))
+    done = _ship(str(run), "--stage", "final", "--into", str(into))
+    assert done.returncode == 2
+    assert done.stderr.startswith("ship_model: error: model not found")
+    assert "model_final.onnx" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    # the model is there but the summary has no SL training of the final stage
+    shutil.copyfile(run / "model_imitation.onnx", run / "model_final.onnx")
+    done = _ship(str(run), "--stage", "final", "--into", str(into))
+    assert done.returncode == 2
+    assert done.stderr.startswith("ship_model: error:") and "sl_ppo" in done.stderr
+    assert list(into.iterdir()) == []
