@@ -96,7 +96,9 @@ class SampleRing:
     """The last `size` samples (float64), for exact percentiles of tick time and period."""
 
     def __init__(self, size: int = 1 << 16) -> None:
-        self._data = np.zeros(size, np.float64)
+        # Written through now: np.zeros maps pages lazily, and a ring filling one page at a
+        # time would fault in the loop and creep the resident size for its first 65,536 ticks.
+        self._data = np.full(size, np.nan)
         self._n = 0
 
     def add(self, value: float) -> None:
