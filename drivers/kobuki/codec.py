@@ -492,7 +492,8 @@ def split_payload(
 
 @dataclass(frozen=True, slots=True)
 class Feedback:
-    """One decoded feedback frame, host-stamped (`time.monotonic_ns()`) when its bytes arrived."""
+    """One decoded feedback frame, host-stamped (`time.monotonic_ns()`) when its bytes arrived;
+    the session restamps it at the base's time (`sli.drivers.kobuki.clock`)."""
 
     stamp_ns: int = 0
     basic_sensor: BasicSensor | None = None

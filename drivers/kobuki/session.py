@@ -24,9 +24,10 @@ Both ways share the handshake's reading of the answers and the reconnection rule
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from sli.drivers.base import Odometry, SafetyInputs
+from sli.drivers.kobuki.clock import FrameClock
 from sli.drivers.kobuki.codec import (
     BaseControl,
     Extra,
@@ -114,6 +115,7 @@ class KobukiSession:
         self.parser: FrameParser[Feedback] = feedback_parser()
         self._tx = command_parser()
         self._odometry = KobukiOdometry()
+        self._clock = FrameClock()
         self.handshake: Handshake | None = None
         self.active = False
         self.connected = False
@@ -206,10 +208,13 @@ class KobukiSession:
 
     def _start_handshake(self, now_ns: int) -> None:
         self.parser.finish()  # bytes of an earlier connection are not continued
+        self._clock.reset()
         self.handshake = Handshake(started_ns=now_ns)
         self.connected = False
 
     def _on_feedback(self, fb: Feedback) -> None:
+        if fb.basic_sensor is not None:  # stamped when the base sent it, not when it was read
+            fb = replace(fb, stamp_ns=self._clock.stamp(fb.basic_sensor.timestamp_ms, fb.stamp_ns))
         hs = self.handshake
         if hs is not None:
             if hs.refused:

@@ -91,7 +91,9 @@ def recorded_readings(path: Path) -> tuple[list[Scan], list[Odometry], bool]:
     return scans, odometry, lossless
 
 
-def assert_replay_matches_recording(path: Path, exact_odometry: bool = True) -> Replayed:
+def assert_replay_matches_recording(
+    path: Path, exact_odometry: bool = True, odometry_stamp_tolerance_ns: int = 0
+) -> Replayed:
     live_scans, live_odom, lossless = recorded_readings(path)
     robot, replayed = replay_all(path)
     robot.close()
@@ -114,9 +116,11 @@ def assert_replay_matches_recording(path: Path, exact_odometry: bool = True) -> 
         assert (again.range_min, again.range_max) == pytest.approx(limits, rel=1e-7)
     # (the replay may hold more: a recorder polling the drivers can miss a reading, the raw
     # bytes have them all)
-    by_stamp = {o.stamp_ns: o for o in replayed.odometry}
+    odom_stamps = np.array([o.stamp_ns for o in replayed.odometry])
     for live in live_odom:  # same frames, same integer arithmetic: bit-identical odometry
-        again = by_stamp[live.stamp_ns]
+        i = int(np.argmin(np.abs(odom_stamps - live.stamp_ns)))
+        assert abs(int(odom_stamps[i]) - live.stamp_ns) <= odometry_stamp_tolerance_ns
+        again = replace(replayed.odometry[i], stamp_ns=live.stamp_ns)
         if exact_odometry:
             assert again == live
         else:  # format 2 writes the yaw as a quaternion: back within a few ulps
@@ -125,7 +129,9 @@ def assert_replay_matches_recording(path: Path, exact_odometry: bool = True) -> 
 
 
 def test_fixture_of_both_emulators_replays_what_the_drivers_published() -> None:
-    replayed = assert_replay_matches_recording(TURTLEBOT)
+    # Recorded by drivers that stamped a frame when it was read; they stamp it at the base's
+    # time now (drivers/kobuki/clock.py): the same frames, within the link's jitter.
+    replayed = assert_replay_matches_recording(TURTLEBOT, odometry_stamp_tolerance_ns=10_000_000)
     assert len(replayed.scans) >= 100  # 3 s at 40 Hz
     assert replayed.scans[0].ranges.shape == (1081,)
     # its raw bytes carry the UTM-30LX's "no object" code: the codec reads it as +inf now
