@@ -4,8 +4,8 @@ The planner starts from the imitation checkpoint. Every step, the interaction mo
 sees the pedestrian map and the command the planner is about to execute and decides whether the
 robot beeps; the simulated pedestrians react to the beep (ERVO), so the planner learns to drive
 with a robot that beeps (the paper's set-up). Rewards are scaled by `reward_scale` for the value
-regression only (the optimum does not change). Episodes end after the paper's 200 steps; a
-timeout is bootstrapped with the critic's value (see `time_limit_values`).
+regression only (the optimum does not change). Episode timeouts end an episode like any outcome
+(the paper's 200-step episodes).
 
 The critic is a network of its own: a second planner, started from the imitation weights, whose
 value head and trunk learn the value (the actor's value head is not used). A linear value head on
@@ -32,9 +32,8 @@ import torch
 from torch.distributions import Normal
 
 from sli.models import load_checkpoint, make_provenance, save_checkpoint
-from sli.sim.world import TIMEOUT
 from sli.train.curves import write_curves
-from sli.train.envs import EnvConfig, Rollout, VecEnv
+from sli.train.envs import EnvConfig, VecEnv
 from sli.train.processes import Workers
 from sli.train.progress import log
 
@@ -197,7 +196,7 @@ def _rollout(planner, critic, interaction, envs: VecEnv, config: PPOConfig):
     r = envs.rollout(planner, critic, interaction, noise)
     advantages = np.zeros((T, n), np.float32)
     last = np.zeros(n, np.float32)
-    scaled = r.reward * config.reward_scale + config.gamma * time_limit_values(r)
+    scaled = r.reward * config.reward_scale
     for t in reversed(range(T)):
         keep = 1.0 - r.done[t]
         delta = scaled[t] + config.gamma * r.value[t + 1] * keep - r.value[t]
@@ -215,21 +214,6 @@ def _rollout(planner, critic, interaction, envs: VecEnv, config: PPOConfig):
         "ret": flat(returns),
     }
     return batch, [info for _, _, info in r.finished]
-
-
-def time_limit_values(r: Rollout) -> np.ndarray:
-    """[T, n]: the critic's value where an episode ran out of time, 0 elsewhere.
-
-    The time limit is not in the observation, so a timeout is a truncation, not an outcome: the
-    return goes on past it. It is bootstrapped with the value of the state before the last step
-    (the state after it is not kept); a zero there would make running out the clock look better
-    than every state on the way, whose values include the step cost to come.
-    """
-    values = np.zeros_like(r.reward)
-    for t, k, info in r.finished:
-        if info["outcome"] == TIMEOUT:
-            values[t, k] = r.value[t, k]
-    return values
 
 
 def _update(

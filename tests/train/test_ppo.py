@@ -18,7 +18,7 @@ from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
 from sli.train.episode import Episode
-from sli.train.ppo import PPOConfig, time_limit_values, train_ppo
+from sli.train.ppo import PPOConfig, train_ppo
 from sli.train.rollout import collect
 
 EASY = dataclasses.replace(
@@ -205,25 +205,3 @@ def test_a_group_renders_each_observation_once():
     for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
         assert np.array_equal(a, b)
     assert first.reward.shape == (3, 2)
-
-
-def test_a_timeout_is_bootstrapped_and_a_collision_is_not():
-    # Two robots that stand still: one times out at its last step, the other starts touching
-    # a pedestrian and collides at its first.
-    group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
-    world = custom_world((0.0, 0.0, 0.0), (3.0, 0.0), ped_pos=[(0.3, 0.0)], params=EASY)
-    group.envs[1].runner = Episode(world, group.envs[1].interaction, EASY_ENV.beep)
-    planner, interaction = build_networks("compact", 1)
-    with torch.no_grad():
-        planner.mean_head.weight.zero_()
-        planner.mean_head.bias.copy_(torch.tensor([-8.0, 0.0]))
-    r = collect(group, planner, planner, interaction, torch.zeros(EASY.max_steps, 2, 2))
-    last = EASY.max_steps - 1
-    assert [(t, k, info["outcome"]) for t, k, info in r.finished] == [
-        (0, 1, "ped_collision"),
-        (last, 0, "timeout"),
-    ]
-    values = time_limit_values(r)
-    assert values[last, 0] == r.value[last, 0] != 0
-    values[last, 0] = 0
-    assert not values.any()  # the collision and every other step: nothing to bootstrap
