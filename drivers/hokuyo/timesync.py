@@ -12,30 +12,17 @@ from __future__ import annotations
 import statistics
 from dataclasses import dataclass
 
+from sli.drivers.counters import CounterUnwrapper
 from sli.drivers.hokuyo.scip import TIMESTAMP_MODULUS
 
 NS_PER_MS = 1_000_000
 
 
-class Unwrapper24:
-    """Unwraps the 24-bit millisecond counter. A step back of less than half the range is taken
-    as a small reordering (kept monotonic in value), not as a wrap."""
+class Unwrapper24(CounterUnwrapper):
+    """Unwraps the sensor's 24-bit millisecond counter."""
 
     def __init__(self) -> None:
-        self._last_raw: int | None = None
-        self._value = 0
-
-    def unwrap(self, raw: int) -> int:
-        raw %= TIMESTAMP_MODULUS
-        if self._last_raw is None:
-            self._value = raw
-        else:
-            delta = (raw - self._last_raw) % TIMESTAMP_MODULUS
-            if delta >= TIMESTAMP_MODULUS // 2:
-                delta -= TIMESTAMP_MODULUS
-            self._value += delta
-        self._last_raw = raw
-        return self._value
+        super().__init__(TIMESTAMP_MODULUS)
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from collections import deque
 
+from sli.drivers.counters import CounterUnwrapper
+
 MODULUS_MS = 1 << 16
 NS_PER_MS = 1_000_000
 DEFAULT_WINDOW_S = 10.0  # long against a stall, short against the clocks' drift (~1 ms)
@@ -21,30 +23,24 @@ DEFAULT_WINDOW_S = 10.0  # long against a stall, short against the clocks' drift
 class FrameClock:
     def __init__(self, window_s: float = DEFAULT_WINDOW_S) -> None:
         self._window_ms = round(window_s * 1000)
-        self._last_raw: int | None = None
-        self._base_ms = 0  # the counter unwrapped
+        self._counter = CounterUnwrapper(MODULUS_MS)
         # (base ms, lag ns) of the window, lags increasing: the first is the window's minimum
         self._lags: deque[tuple[int, int]] = deque()
 
     def reset(self) -> None:
         """A new connection: the base may have restarted its counter."""
-        self._last_raw = None
+        self._counter = CounterUnwrapper(MODULUS_MS)
         self._lags.clear()
 
     def stamp(self, raw_ms: int, received_ns: int) -> int:
         """Host time of the frame stamped `raw_ms` by the base and read at `received_ns`."""
-        raw_ms %= MODULUS_MS
-        if self._last_raw is not None:
-            step = (raw_ms - self._last_raw) % MODULUS_MS
-            if step < MODULUS_MS // 2:  # forward, across a wrap or not; a step back holds
-                self._base_ms += step
-        self._last_raw = raw_ms
-        base_ns = self._base_ms * NS_PER_MS
+        base_ms = self._counter.unwrap(raw_ms)
+        base_ns = base_ms * NS_PER_MS
         lag = received_ns - base_ns
         lags = self._lags
         while lags and lags[-1][1] >= lag:
             lags.pop()
-        lags.append((self._base_ms, lag))
-        while lags[0][0] < self._base_ms - self._window_ms:
+        lags.append((base_ms, lag))
+        while lags[0][0] < base_ms - self._window_ms:
             lags.popleft()
         return min(base_ns + lags[0][1], received_ns)
