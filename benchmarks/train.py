@@ -25,6 +25,7 @@ import torch
 
 from sli.models import build_networks
 from sli.sim.params import SimParams
+from sli.train.critic import TimedCritic
 from sli.train.envs import Env, EnvConfig, VecEnv
 from sli.train.evaluate import evaluate
 from sli.train.imitation import BCConfig, train_bc
@@ -70,10 +71,11 @@ def simulator_only(config: EnvConfig, n: int, steps: int) -> tuple[float, float]
 def rollouts(planner, interaction, envs: VecEnv, config: PPOConfig) -> tuple[float, float]:
     """(steps/s, CPU ms per step) of one PPO rollout, after a short one that starts the
     workers' torch."""
-    _rollout(planner, planner, interaction, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
+    critic = TimedCritic.from_planner(planner)
+    _rollout(planner, critic, interaction, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
     pids = envs.worker_pids
     start, cpu = time.perf_counter(), cpu_seconds(pids)
-    _rollout(planner, planner, interaction, envs, config)
+    _rollout(planner, critic, interaction, envs, config)
     wall, cpu = time.perf_counter() - start, cpu_seconds(pids) - cpu
     steps = config.n_envs * config.n_steps
     return steps / wall, 1e3 * cpu / steps

@@ -15,7 +15,9 @@ whole rollout back, so no observation crosses a process boundary per step.
 Reward (the authors' reference, per control step):
   +500 on arrival, −500 on a collision (pedestrian or obstacle), −50·(0.7 − d) while the gap d
   between the robot's and the nearest pedestrian's bodies is under 0.7 m, −5 per step, and
-  +200 × the progress towards the goal (m) during the step.
+  +200 × the progress towards the goal (m) during the step. Ours on top: −50·(0.25 − d) while
+  the robot's body is within d < 0.25 m of an obstacle, and −250 when the episode runs out of
+  steps (a failed task, as the evaluation counts it, that hurt nobody: half a collision).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from sli.runtime.interaction import SLI_REACH, Interaction
 from sli.runtime.observation import Observation
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
-from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS, World
+from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS, TIMEOUT, World
 from sli.train.episode import BeepSettings, Episode
 from sli.train.processes import Workers, start_group
 from sli.train.simobs import SimObserver
@@ -45,6 +47,7 @@ class RewardConfig:
     obs_near_distance: float = 0.25  # m, robot body to obstacle surface
     step: float = -5.0
     progress: float = 200.0  # per metre
+    timeout: float = -250.0
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,11 @@ class Env:
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self.world.robot[:2] - self.world.goal[:2])))
 
+    @property
+    def time_left(self) -> float:
+        """The share of the episode's control steps still to come."""
+        return 1.0 - self.runner.meter.steps / self.config.params.max_steps
+
     def observe(self) -> Observation:
         """The observation of the current world (the observer's arrays: copy to keep it)."""
         return self.observer.observe(self.world)
@@ -117,6 +125,8 @@ class Env:
             reward += r.arrival
         elif w.outcome in (PED_COLLISION, OBS_COLLISION):
             reward += r.collision
+        elif w.outcome == TIMEOUT:
+            reward += r.timeout
         self.episode_return += reward
         if not w.done:
             return reward, None
@@ -134,9 +144,9 @@ class Env:
 
 @dataclass
 class Rollout:
-    """`steps` steps of consecutive environments: arrays [T, n, ...] (values [T + 1, n], the
-    last one bootstrapping the step after), episodes that ended as (step, env index, summary),
-    and each environment's episode counter afterwards."""
+    """`steps` steps of consecutive environments: arrays [T, n, ...] (values and the share of
+    each episode left [T + 1, n], the last one for the step after), episodes that ended as
+    (step, env index, summary), and each environment's episode counter afterwards."""
 
     sensor: np.ndarray
     ped: np.ndarray
@@ -144,6 +154,7 @@ class Rollout:
     action: np.ndarray
     logp: np.ndarray
     value: np.ndarray
+    time_left: np.ndarray
     reward: np.ndarray
     done: np.ndarray
     finished: list[tuple[int, int, dict]] = field(default_factory=list)
@@ -164,6 +175,7 @@ class Rollout:
             action=buffer(steps, n, 2),
             logp=buffer(steps, n),
             value=buffer(steps + 1, n),
+            time_left=buffer(steps + 1, n),
             reward=buffer(steps, n),
             done=buffer(steps, n),
         )
@@ -173,7 +185,7 @@ class Rollout:
         """The rollouts of consecutive groups as one (environments in index order)."""
         if len(parts) == 1:
             return parts[0]
-        names = ("sensor", "ped", "goal", "action", "logp", "value", "reward", "done")
+        names = ("sensor", "ped", "goal", "action", "logp", "value", "time_left", "reward", "done")
         arrays = {k: np.concatenate([getattr(p, k) for p in parts], axis=1) for k in names}
         finished = sorted((f for p in parts for f in p.finished), key=lambda f: f[:2])
         return cls(**arrays, finished=finished, episodes=[e for p in parts for e in p.episodes])

@@ -4,21 +4,20 @@ The planner starts from the imitation checkpoint. Every step, the interaction mo
 sees the pedestrian map and the command the planner is about to execute and decides whether the
 robot beeps; the simulated pedestrians react to the beep (ERVO), so the planner learns to drive
 with a robot that beeps (the paper's set-up). Rewards are scaled by `reward_scale` for the value
-regression only (the optimum does not change). Episode timeouts end an episode like any outcome
-(the paper's 200-step episodes).
+regression only (the optimum does not change). A timeout ends an episode like any outcome (the
+paper's 200-step episodes), as a failure with a cost of its own.
 
-The critic is a network of its own: a second planner, started from the imitation weights, whose
-value head and trunk learn the value (the actor's value head is not used). A linear value head on
-the actor's features could not fit the returns, and training the actor's trunk for the value
-would reshape the features the imitation policy drives with. The first `value_warmup`
-iterations train the critic only, so the policy is not pulled around by an untrained critic.
-The state (weights, optimisers, counters) is saved every iteration in `ppo_state.pt`; a rerun
-resumes from it.
+The critic is a network of its own (`sli.train.critic`): a second planner, started from the
+imitation weights, that also sees the share of the episode left (the actor's value head is not
+used). A linear value head on the actor's features could not fit the returns, and training the
+actor's trunk for the value would reshape the features the imitation policy drives with. The
+first `value_warmup` iterations train the critic only, so the policy is not pulled around by an
+untrained critic. The state (weights, optimisers, counters) is saved every iteration in
+`ppo_state.pt`; a rerun resumes from it.
 """
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import math
@@ -32,6 +31,7 @@ import torch
 from torch.distributions import Normal
 
 from sli.models import load_checkpoint, make_provenance, save_checkpoint
+from sli.train.critic import TimedCritic
 from sli.train.curves import write_curves
 from sli.train.envs import EnvConfig, VecEnv
 from sli.train.processes import Workers
@@ -53,6 +53,9 @@ CSV_FIELDS = (
     "env_steps_per_s",
     "wall_s",
 )
+
+
+CRITIC_INPUTS = "maps, goal, time left"  # what the saved critic state was trained on
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,7 @@ def train_ppo(
     interaction.eval().requires_grad_(False)
     with torch.no_grad():
         planner.log_std.copy_(torch.log(torch.tensor(config.init_std)))
-    critic = copy.deepcopy(planner)
+    critic = TimedCritic.from_planner(planner)
     actor_params = [p for n, p in planner.named_parameters() if not n.startswith("value_head.")]
     actor_opt = torch.optim.Adam(actor_params, lr=config.actor_lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
@@ -108,8 +111,8 @@ def train_ppo(
     rng = np.random.default_rng(seed + 17)
     if state_path.exists():
         state = torch.load(state_path, weights_only=True)
-        if "critic" not in state:
-            raise SystemExit(f"{state_path}: written before PPO had its own critic; delete it")
+        if state.get("critic_inputs") != CRITIC_INPUTS:
+            raise SystemExit(f"{state_path}: its critic did not see the time left; delete it")
         planner.load_state_dict(state["planner"])
         critic.load_state_dict(state["critic"])
         actor_opt.load_state_dict(state["actor_opt"])
@@ -142,6 +145,7 @@ def train_ppo(
                 {
                     "planner": planner.state_dict(),
                     "critic": critic.state_dict(),
+                    "critic_inputs": CRITIC_INPUTS,
                     "actor_opt": actor_opt.state_dict(),
                     "critic_opt": critic_opt.state_dict(),
                     "iteration": iteration,
@@ -210,6 +214,7 @@ def _rollout(planner, critic, interaction, envs: VecEnv, config: PPOConfig):
         "goal": flat(r.goal),
         "action": flat(r.action),
         "logp": flat(r.logp),
+        "time_left": flat(r.time_left[:T]),
         "adv": flat(advantages),
         "ret": flat(returns),
     }
@@ -229,7 +234,7 @@ def _update(
         for index in np.array_split(rng.permutation(n), max(1, n // config.minibatch)):
             idx = torch.from_numpy(index)
             obs = (batch["sensor"][idx], batch["ped"][idx], batch["goal"][idx])
-            value = critic(*obs)[1]
+            value = critic(*obs, batch["time_left"][idx])
             value_loss = ((value - batch["ret"][idx]) ** 2).mean()
             critic_opt.zero_grad()
             (config.value_coef * value_loss).backward()

@@ -35,7 +35,7 @@ def _one_thread() -> Iterator[None]:
 
 def collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor) -> Rollout:
     """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal. The
-    values come from `critic`'s value head."""
+    values come from `critic` (a `TimedCritic`)."""
     with _one_thread(), torch.inference_mode():
         return _collect(group, planner, critic, interaction, noise)
 
@@ -55,8 +55,9 @@ def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor)
     std = planner.log_std.exp()
     for t in range(steps):
         sensor, ped, goal = (torch.from_numpy(a[t]) for a in (r.sensor, r.ped, r.goal))
+        r.time_left[t] = [env.time_left for env in envs]
         mean = planner.action_mean(sensor, ped, goal)
-        value = critic(sensor, ped, goal)[1]
+        value = critic(sensor, ped, goal, torch.from_numpy(r.time_left[t]))
         scale = std.expand_as(mean)
         action = noise[t] * scale + mean  # torch.normal(mean, scale): noise · scale + mean
         r.logp[t] = Normal(mean, scale, validate_args=False).log_prob(action).sum(-1).numpy()
@@ -74,7 +75,8 @@ def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor)
                 r.finished.append((t, env.index, info))
             obs = env.observe()
             after[0][k], after[1][k], after[2][k] = obs.sensor_map[0], obs.ped_map[0], obs.goal[0]
-    last = (torch.from_numpy(a) for a in group.next_obs)
-    r.value[steps] = critic(*last)[1].numpy()
+    r.time_left[steps] = [env.time_left for env in envs]
+    last = (torch.from_numpy(a) for a in (*group.next_obs, r.time_left[steps]))
+    r.value[steps] = critic(*last).numpy()
     r.episodes = [e.episode for e in envs]
     return r

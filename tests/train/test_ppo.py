@@ -16,6 +16,7 @@ from sli.models import build_networks, load_checkpoint, make_provenance, save_ch
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
+from sli.train.critic import TimedCritic
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
 from sli.train.episode import Episode
 from sli.train.ppo import PPOConfig, train_ppo
@@ -102,6 +103,28 @@ def test_standing_close_to_an_obstacle_costs():
     assert far == pytest.approx(r.step)
 
 
+def test_running_out_of_steps_costs_the_timeout():
+    r = EASY_ENV.reward
+    env = Env(EASY_ENV, 1, 2)
+    last = dataclasses.replace(EASY, max_steps=1)
+    env.runner = Episode(custom_world((0.0, 0.0, 0.0), (3.0, 0.0), params=last), env.interaction)
+    env.goal_distance = 3.0
+    assert env.time_left == 1.0
+    reward, info = env.step(0.0, 0.0, 0.0)
+    assert info is not None and info["outcome"] == "timeout"
+    assert reward == pytest.approx(r.step + r.timeout)
+
+
+def test_the_critic_starts_as_the_planners_own_value_whatever_the_time():
+    planner = build_networks("compact", 4)[0].eval()
+    critic = TimedCritic.from_planner(planner).eval()
+    obs = (torch.rand(3, 1, 48, 48), torch.rand(3, 3, 48, 48), torch.rand(3, 5))
+    with torch.no_grad():
+        own = planner(*obs)[1]
+        for left in (0.0, 0.3, 1.0):
+            torch.testing.assert_close(critic(*obs, torch.full((3,), left)), own)
+
+
 def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
     torch.manual_seed(0)
     planner, interaction = build_networks("compact", 3)
@@ -112,7 +135,7 @@ def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
     save_checkpoint(init, planner, interaction, make_provenance("test", 0))
     (tmp_path / "ckpt").mkdir()
     config = PPOConfig(
-        iterations=3,
+        iterations=4,
         n_envs=4,
         n_steps=50,
         epochs=3,
@@ -123,29 +146,33 @@ def test_ppo_learns_the_easy_scenario_and_resumes(tmp_path):
         env=EASY_ENV,
     )
     result = train_ppo(init, tmp_path, config, seed=0, workers=0, command="test")
-    assert result["iterations"] == 3
-    # resume: two more iterations on top of the saved state
-    more = dataclasses.replace(config, iterations=5)
+    assert result["iterations"] == 4
+    # resume: four more iterations on top of the saved state
+    more = dataclasses.replace(config, iterations=8)
     result = train_ppo(init, tmp_path, more, seed=0, workers=0, command="test")
-    assert result["iterations"] == 5 and result["env_steps"] == 5 * 4 * 50
+    assert result["iterations"] == 8 and result["env_steps"] == 8 * 4 * 50
     with open(tmp_path / "ppo_log.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert [int(r["iteration"]) for r in rows] == list(range(1, 9))
     assert (tmp_path / "curves.png").stat().st_size > 0
     trained = load_checkpoint(tmp_path / "ckpt/ppo.pt").planner
     assert success_rate(trained) >= 0.5
 
 
-def test_a_ppo_state_without_a_critic_is_refused_in_one_line(tmp_path):
+@pytest.mark.parametrize("critic", [False, True])
+def test_a_ppo_state_of_an_older_critic_is_refused_in_one_line(tmp_path, critic):
     planner, interaction = build_networks("compact", 3)
     init = tmp_path / "init.pt"
     save_checkpoint(init, planner, interaction, make_provenance("test", 0))
     (tmp_path / "ckpt").mkdir()
     state = tmp_path / "ckpt/ppo_state.pt"
-    torch.save({"planner": planner.state_dict(), "iteration": 3}, state)  # an older layout
+    older = {"planner": planner.state_dict(), "iteration": 3}  # no critic of its own
+    if critic:  # a critic without the time input
+        older["critic"] = planner.state_dict()
+    torch.save(older, state)
     with pytest.raises(SystemExit) as refused:
         train_ppo(init, tmp_path, PPOConfig.smoke(), seed=0, workers=0, command="test")
-    assert str(refused.value) == f"{state}: written before PPO had its own critic; delete it"
+    assert str(refused.value) == f"{state}: its critic did not see the time left; delete it"
     assert not (tmp_path / "ckpt/ppo.pt").exists() and not (tmp_path / "ppo_log.csv").exists()
 
 
@@ -160,7 +187,9 @@ def test_rollout_actions_are_what_normal_sample_draws():
 def test_rollouts_over_workers_match_in_process_rollouts():
     config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=2))
     planner, interaction = build_networks("compact", 1)
-    critic = build_networks("compact", 2)[0]
+    critic = TimedCritic.from_planner(build_networks("compact", 2)[0])
+    with torch.no_grad():  # let the time left matter
+        critic.net.fc2.weight[:, -1].normal_(0.0, 1.0, generator=torch.Generator().manual_seed(5))
     noise = torch.randn(12, 4, 2, generator=torch.Generator().manual_seed(4))
     results = []
     for workers in (0, 2):
@@ -176,7 +205,7 @@ def test_rollouts_over_workers_match_in_process_rollouts():
         assert np.array_equal(local.sensor[0], remote.sensor[0])
         assert np.array_equal(local.done, remote.done)
         assert [f[:2] for f in local.finished] == [f[:2] for f in remote.finished]
-        for name in ("sensor", "ped", "goal", "action", "logp", "value", "reward"):
+        for name in ("sensor", "ped", "goal", "action", "logp", "value", "time_left", "reward"):
             # batches of 4 and of 2 may round the last bit differently
             np.testing.assert_allclose(getattr(local, name), getattr(remote, name), atol=1e-4)
     first = results[0][0]
@@ -185,23 +214,28 @@ def test_rollouts_over_workers_match_in_process_rollouts():
     # the second rollout starts where the first left off, not from a fresh observation
     assert not np.array_equal(results[0][1].sensor[0], first.sensor[0])
     # step 0 of the first rollout: the planner's mean moved by its std times the noise
-    # and the critic, not the planner's own value head, valued the state
+    # and the critic, not the planner's own value head, valued the state and its time left
+    assert np.array_equal(first.time_left[0], np.ones(4, np.float32))
+    assert first.time_left[1] == pytest.approx([1.0 - 1.0 / EASY.max_steps] * 4)
     obs = [torch.from_numpy(a[0]) for a in (first.sensor, first.ped, first.goal)]
     with torch.no_grad():
         mean, own_value = planner(*obs)
         expected = noise[0] * planner.log_std.exp() + mean
-        value = critic(*obs)[1]
+        value = critic(*obs, torch.from_numpy(first.time_left[0]))
+        later = critic(*obs, torch.full((4,), 0.5))
     np.testing.assert_allclose(first.action[0], expected.numpy(), atol=1e-6)
     np.testing.assert_allclose(first.value[0], value.numpy(), atol=1e-6)
     assert not np.allclose(first.value[0], own_value.numpy(), atol=1e-3)
+    assert not np.allclose(first.value[0], later.numpy(), atol=1e-3)
 
 
 def test_a_group_renders_each_observation_once():
     group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
     planner, interaction = build_networks("compact", 1)
-    first = collect(group, planner, planner, interaction, torch.zeros(3, 2, 2))
+    critic = TimedCritic.from_planner(planner)
+    first = collect(group, planner, critic, interaction, torch.zeros(3, 2, 2))
     kept = tuple(a.copy() for a in group.next_obs)
-    second = collect(group, planner, planner, interaction, torch.zeros(1, 2, 2))
+    second = collect(group, planner, critic, interaction, torch.zeros(1, 2, 2))
     for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
         assert np.array_equal(a, b)
     assert first.reward.shape == (3, 2)
