@@ -79,9 +79,12 @@ def rebuild(model_bytes: bytes) -> FusedPolicy:
     meta = {p.key: p.value for p in model.metadata_props}
     if "sli.networks" not in meta:
         raise Refused("no sli.networks metadata: not a model of sli-export")
-    networks = json.loads(meta["sli.networks"])
-    planner = PlanningNet(PlanningConfig.from_dict(networks["planning"]))
-    interaction = InteractionNet(InteractionConfig.from_dict(networks["interaction"]))
+    try:
+        networks = json.loads(meta["sli.networks"])
+        planner = PlanningNet(PlanningConfig.from_dict(networks["planning"]))
+        interaction = InteractionNet(InteractionConfig.from_dict(networks["interaction"]))
+    except (ValueError, KeyError, TypeError) as e:
+        raise Refused(f"sli.networks metadata: {e}") from None
     _load(planner, _weights(model, "planner."), "planner", NOT_EXPORTED)
     _load(interaction, _weights(model, "interaction."), "interaction", set())
     policy = FusedPolicy(planner, interaction).eval()
