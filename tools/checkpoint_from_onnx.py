@@ -24,6 +24,7 @@ import onnx
 import torch
 from onnx import numpy_helper
 
+from sli.export.metadata import NETWORKS
 from sli.export.probes import verification_probes
 from sli.export.verify import TOLERANCE, make_session, parity, run_session, run_torch
 from sli.models import (
@@ -77,14 +78,14 @@ def rebuild(model_bytes: bytes) -> FusedPolicy:
     except Exception as e:  # onnx raises several types on a damaged file
         raise Refused(f"not an ONNX model ({type(e).__name__})") from None
     meta = {p.key: p.value for p in model.metadata_props}
-    if "sli.networks" not in meta:
-        raise Refused("no sli.networks metadata: not a model of sli-export")
+    if NETWORKS not in meta:
+        raise Refused(f"no {NETWORKS} metadata: not a model of sli-export")
     try:
-        networks = json.loads(meta["sli.networks"])
+        networks = json.loads(meta[NETWORKS])
         planner = PlanningNet(PlanningConfig.from_dict(networks["planning"]))
         interaction = InteractionNet(InteractionConfig.from_dict(networks["interaction"]))
     except (ValueError, KeyError, TypeError) as e:
-        raise Refused(f"sli.networks metadata: {e}") from None
+        raise Refused(f"{NETWORKS} metadata: {e}") from None
     _load(planner, _weights(model, "planner."), "planner", NOT_EXPORTED)
     _load(interaction, _weights(model, "interaction."), "interaction", set())
     policy = FusedPolicy(planner, interaction).eval()
