@@ -110,9 +110,11 @@ def test_a_model_that_does_not_read_back_is_refused(tmp_path, change, words):
     assert not out.exists()
 
 
-def test_a_file_that_is_not_onnx_is_refused(tmp_path):
+def test_a_file_that_is_not_onnx_or_not_there_is_refused(tmp_path):
     junk = tmp_path / "junk.onnx"
     junk.write_text("not a model\n")
     out = tmp_path / "out.pt"
     run_refused(read_back(junk, out), "checkpoint_from_onnx", "junk.onnx", "not an ONNX model")
+    missing = tmp_path / "missing.onnx"
+    run_refused(read_back(missing, out), "checkpoint_from_onnx", "missing.onnx", "No such file")
     assert not out.exists()
