@@ -23,6 +23,7 @@ from sli.train.processes import MAX_WORKERS
 # torch: an unreachable --ray address is refused before that (a test checks they agree).
 ARCH_CHOICES = ("compact", "paper")
 MAX_PPO_ITERATIONS = 10**6
+MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
 MAX_LABEL_INDEX = 10**9  # beyond any label file's length
 
@@ -73,6 +74,13 @@ def _add_all(sub) -> None:
         type=integer(0, MAX_PPO_ITERATIONS),
         help="override the number of PPO iterations",
     )
+    p.add_argument(
+        "--ppo-silent-every",
+        type=integer(0, MAX_SILENT_EVERY),
+        metavar="K",
+        help="every K-th PPO environment never beeps, so its planner must dodge on its own; "
+        "0: the SLI beeps in every environment (default 2)",
+    )
     p.set_defaults(func=_run_all)
 
 
@@ -88,9 +96,13 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
     config = dataclasses.replace(
         config, arch=args.arch, seed=args.seed, workers=workers, ray=args.ray
     )
+    ppo = config.ppo
     if args.ppo_iterations is not None:
-        ppo = dataclasses.replace(config.ppo, iterations=args.ppo_iterations)
-        config = dataclasses.replace(config, ppo=ppo)
+        ppo = dataclasses.replace(ppo, iterations=args.ppo_iterations)
+    if args.ppo_silent_every is not None:
+        env = dataclasses.replace(ppo.env, silent_every=args.ppo_silent_every)
+        ppo = dataclasses.replace(ppo, env=env)
+    config = dataclasses.replace(config, ppo=ppo)
     summary = run_pipeline(args.out, config, command)
     print(json.dumps({k: summary.get(k) for k in ("stages",)}, indent=1))
 

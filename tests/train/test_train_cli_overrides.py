@@ -1,0 +1,33 @@
+"""`sli-train all`'s PPO overrides reach the pipeline's configuration, and only those."""
+
+from __future__ import annotations
+
+import pytest
+
+from sli.train import cli, pipeline
+from sli.train.pipeline import PipelineConfig
+
+
+@pytest.fixture
+def configs(monkeypatch):
+    seen: list[PipelineConfig] = []
+
+    def record(out, config, command):
+        seen.append(config)
+        return {"stages": {}}
+
+    monkeypatch.setattr(pipeline, "run_pipeline", record)
+    return seen
+
+
+def test_the_defaults_reach_the_pipeline_unchanged(tmp_path, configs):
+    assert cli.main(["all", "--out", str(tmp_path / "run")]) == 0
+    assert configs[0].ppo == PipelineConfig().ppo
+
+
+def test_silent_every_and_iterations_reach_the_ppo_config(tmp_path, configs):
+    argv = ["all", "--out", str(tmp_path / "run"), "--ppo-iterations", "7"]
+    assert cli.main([*argv, "--ppo-silent-every", "0"]) == 0
+    ppo = configs[0].ppo
+    assert (ppo.iterations, ppo.env.silent_every) == (7, 0)
+    assert ppo.env.scenarios == PipelineConfig().ppo.env.scenarios
