@@ -1,7 +1,7 @@
 """People perception from a 2D laser at knee height: scan segmentation, a leg classifier, leg
 pairing and a multi-target person tracker in the odometry frame.
 
-Run-time dependencies are those of the robot runtime (numpy) plus scipy's assignment solver; the
-classifier is a small network stored as plain arrays (`models/legs.npz`), trained by
-`sli-train legs`. `PeoplePerception` (sli.perception.pipeline) is the entry point.
+Run-time dependencies are those of the robot runtime (numpy, onnxruntime) plus scipy's assignment
+solver; the classifier is a small ensemble of gradient-boosted trees in ONNX (`models/legs.onnx`),
+trained by `sli-train legs`. `PeoplePerception` (sli.perception.pipeline) is the entry point.
 """

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sli.perception.classifier import LegClassifier
+from sli.perception.classifier import LegClassifier, LegScorer
 from sli.perception.features import centroids, cluster_features
 from sli.perception.segmentation import Segmenter
 
@@ -20,8 +20,8 @@ class Legs:
 
 
 class LegDetector:
-    def __init__(self, classifier: LegClassifier | None = None, segmenter: Segmenter | None = None):
-        self.classifier = classifier or LegClassifier.load()
+    def __init__(self, classifier: LegScorer | None = None, segmenter: Segmenter | None = None):
+        self.classifier: LegScorer = classifier or LegClassifier.load()
         self.segmenter = segmenter or Segmenter()
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> Legs:

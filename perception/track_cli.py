@@ -1,6 +1,6 @@
 """`sli-track FILE`: people from the laser scans of a file, one JSON line per scan.
 
-    sli-track FILE [--topic /scan] [--summary] [--classifier legs.npz]
+    sli-track FILE [--topic /scan] [--summary] [--classifier legs.onnx]
 
 FILE is a ROS 1 bag or ROS 2 bag folder with a sensor_msgs/LaserScan topic (read with
 `rosbags`), a CARMEN log (plain or gzip, its FLASER lines) or an MCAP recording of ours. Each

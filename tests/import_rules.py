@@ -58,15 +58,17 @@ THIRD_PARTY: dict[str, set[str]] = {
     "runtime": {"numpy", "cv2", "onnxruntime", "zenoh", "foxglove"},
     "drivers": {"numpy", "serial", "mcap", "rosbags", "zstandard"},
     "sim": {"numpy", "cv2", "pyrvo"},
-    "perception": {"numpy", "scipy", "rosbags"},
+    "perception": {"numpy", "scipy", "onnxruntime", "rosbags"},
     "models": {"numpy", "torch"},
     "export": {"numpy", "torch", "onnx", "onnxruntime", "onnxscript"},
-    "train": {"numpy", "cv2", "torch", "ray", "rosbags"},
+    "train": {"numpy", "cv2", "torch", "ray", "rosbags", "onnx", "sklearn", "skl2onnx"},
 }
 # Libraries of an optional extra: only these modules may import them.
 CONFINED: dict[str, set[str]] = {
     "ray": {"sli.train.cluster"},
     "foxglove": {"sli.runtime.live_view"},
+    "sklearn": {"sli.train.legs"},  # the leg classifier's trainer
+    "skl2onnx": {"sli.train.legs"},
 }
 
 

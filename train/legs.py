@@ -1,17 +1,18 @@
 """`sli-train legs`: train the leg classifier of `sli.perception` and measure it on real scans.
 
-    sli-train legs [--data ../shared/data/laser/legs] [-o perception/models/legs.npz]
+    sli-train legs [--data ../shared/data/laser/legs] [-o perception/models/legs.onnx]
     sli-train legs --evaluate [--model FILE]     (held-out figures of an existing classifier)
 
 Training uses the simulator's two-leg pedestrians (random worlds, seeds from 100000 up, away
 from the evaluation seeds) and the real annotated bags except the held-out ones: positive bag
-HELD_OUT_POSITIVE and the last HELD_OUT_NEGATIVE fraction of every negative topic. The network
-is a two-hidden-layer perceptron on `sli.perception.features`; its threshold is the lowest one
-that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN, counted on
-out-of-fold scores: the training negative scans (bag order: each topic in time order, the
+HELD_OUT_POSITIVE and the last HELD_OUT_NEGATIVE fraction of every negative topic. The model
+is scikit-learn's histogram gradient boosting on `sli.perception.features`, exported to ONNX by
+skl2onnx (training extras only: the robot runs it on onnxruntime). Its threshold is the lowest
+one that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN, counted
+on out-of-fold scores: the training negative scans (bag order: each topic in time order, the
 topics back to back) are cut into THRESHOLD_FOLDS contiguous blocks, and each block is scored by
-a network refitted without it (same seed, epochs and other data). The network's own scores of
-its training scans are too low a bar: that threshold lets 1.5-2.5 times the target through on
+a model refitted without it (same seed, rounds and other data). A model's own scores of its
+training scans are too low a bar: that threshold lets several times the target through on
 held-out scans.
 """
 
@@ -28,7 +29,12 @@ import numpy as np
 
 from sli.options.numbers import SEED_MAX, integer
 from sli.options.paths import writable_file
-from sli.perception.classifier import ClassifierError, LegClassifier, bundled_classifier
+from sli.perception.classifier import (
+    ClassifierError,
+    LegClassifier,
+    LegScorer,
+    bundled_classifier,
+)
 from sli.perception.detector import LegDetector
 from sli.perception.segmentation import Segmenter
 from sli.train.leg_data import (
@@ -48,9 +54,10 @@ HELD_OUT_NEGATIVE = 0.3  # the last 30 % of each negative topic, in time order
 TARGET_FP_PER_SCAN = 0.3  # the issue's bound on false legs per negative scan
 REAL_SHARE = 0.7  # of the training loss: real clusters; the rest is simulated ones
 SIM_SEEDS = range(100_000, 100_150)
-HIDDEN = (32, 16)
 THRESHOLD_FOLDS = 5  # contiguous blocks of the training negative scans, for the threshold
-MAX_EPOCHS = 100_000  # full-batch steps; the bundled classifier took 300
+MAX_ITERATIONS = 10_000  # boosting rounds; the bundled classifier took 100
+ONNX_OPSETS = {"": 17, "ai.onnx.ml": 3}  # the TreeEnsembleClassifier onnxruntime runs
+EXPORT_TOLERANCE = 1e-4  # leg probability, exported model against scikit-learn's
 
 
 def add_legs_command(sub: argparse._SubParsersAction) -> None:
@@ -66,7 +73,12 @@ def add_legs_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--evaluate", action="store_true", help="only evaluate --model on held-out")
     p.add_argument("--model", type=Path, default=None, help="classifier for --evaluate")
     p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
-    p.add_argument("--epochs", type=integer(1, MAX_EPOCHS), default=300)
+    p.add_argument(
+        "--iterations",
+        type=integer(1, MAX_ITERATIONS),
+        default=100,
+        help="boosting rounds, one tree each (default 100)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -126,35 +138,38 @@ def _balanced(labels: np.ndarray, share: float) -> np.ndarray:
     return np.where(labels == 1, 0.5 / pos, 0.5 / neg) * share
 
 
-def _fit(
-    features: np.ndarray, labels: np.ndarray, weights: np.ndarray, seed: int, epochs: int
+def fit_classifier(
+    features: np.ndarray, labels: np.ndarray, weights: np.ndarray, seed: int, iterations: int
 ) -> LegClassifier:
-    import torch
+    from skl2onnx import to_onnx
+    from sklearn.ensemble import HistGradientBoostingClassifier
 
-    torch.set_num_threads(1)  # a small full-batch problem: threads only contend
-    torch.manual_seed(seed)
-    mean = features.mean(0)
-    scale = features.std(0) + 1e-6
-    x = torch.tensor((features - mean) / scale, dtype=torch.float32)
-    y = torch.tensor(labels, dtype=torch.float32)
-    w = torch.tensor(weights / weights.mean(), dtype=torch.float32)
-    widths = [features.shape[1], *HIDDEN, 1]
-    mods: list[torch.nn.Module] = []
-    for i, (a, b) in enumerate(itertools.pairwise(widths)):
-        mods.append(torch.nn.Linear(a, b))
-        if i < len(widths) - 2:
-            mods.append(torch.nn.ReLU())
-    net = torch.nn.Sequential(*mods)
-    loss_fn = torch.nn.BCEWithLogitsLoss(reduction="none")
-    opt = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=1e-3)
-    for _ in range(epochs):
-        opt.zero_grad()
-        loss = (loss_fn(net(x)[:, 0], y) * w).mean()
-        loss.backward()
-        opt.step()
-    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
-    layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
-    return LegClassifier(mean, scale, layers, 0.5)
+    # A fixed number of rounds, no early stopping: its validation split would depend on the
+    # data's size, so that the out-of-fold refits would not be the same recipe.
+    trees = HistGradientBoostingClassifier(
+        max_iter=iterations, early_stopping=False, random_state=seed
+    )
+    trees.fit(features, labels, sample_weight=weights / weights.mean())
+    model = to_onnx(trees, features[:1], options={"zipmap": False}, target_opset=ONNX_OPSETS)
+    classifier = LegClassifier(model.SerializeToString(), 0.5)
+    # onnxruntime compares float32 features where scikit-learn compared float64 bin edges.
+    gap = np.abs(classifier.probabilities(features) - trees.predict_proba(features)[:, 1])
+    if len(gap) and gap.max() > EXPORT_TOLERANCE:
+        raise RuntimeError(f"the exported trees differ from scikit-learn's by {gap.max():.2g}")
+    return classifier
+
+
+def save_classifier(classifier: LegClassifier, path: Path) -> None:
+    """Write the model with its feature names, threshold and provenance, all at once."""
+    import onnx
+
+    model = onnx.load_from_string(classifier.model)
+    del model.metadata_props[:]
+    for key, value in classifier.metadata().items():
+        model.metadata_props.add(key=key, value=value)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(model.SerializeToString())
+    os.replace(tmp, path)
 
 
 def threshold_at(probabilities: np.ndarray, neg_scans: int) -> float:
@@ -173,7 +188,7 @@ def fold_blocks(count: int, folds: int) -> list[range]:
 
 
 def out_of_fold_probabilities(
-    fit: Callable[[np.ndarray], LegClassifier], negatives: Sequence[np.ndarray], folds: int
+    fit: Callable[[np.ndarray], LegScorer], negatives: Sequence[np.ndarray], folds: int
 ) -> np.ndarray:
     """Leg probabilities of the negative clusters, each block of scans scored by `fit(kept)`:
     a classifier trained with the negative clusters of the other blocks only (`negatives`: one
@@ -188,7 +203,7 @@ def out_of_fold_probabilities(
     return np.concatenate(scores) if scores else np.zeros(0)
 
 
-def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier, dict]:
+def train_classifier(data: Path, seed: int, iterations: int) -> tuple[LegClassifier, dict]:
     segmenter = Segmenter()
     train, held = split_real(data)
     fp, lp = label_real(train["positive"], segmenter)
@@ -203,7 +218,7 @@ def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier,
         real = np.concatenate([lp, np.zeros(len(neg))])
         labels = np.concatenate([real, ls])
         weights = np.concatenate([_balanced(real, REAL_SHARE), _balanced(ls, 1.0 - REAL_SHARE)])
-        return _fit(features, labels, weights, seed, epochs)
+        return fit_classifier(features, labels, weights, seed, iterations)
 
     classifier = fit(fn)
     in_sample = threshold_at(classifier.probabilities(fn), len(negatives))
@@ -218,8 +233,8 @@ def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier,
     classifier.provenance = {
         "command": "sli-train legs",
         "seed": seed,
-        "epochs": epochs,
-        "hidden": list(HIDDEN),
+        "model": "scikit-learn HistGradientBoostingClassifier",
+        "iterations": iterations,
         "real_share": REAL_SHARE,
         "target_false_legs_per_scan": TARGET_FP_PER_SCAN,
         "threshold_rule": (
@@ -240,8 +255,7 @@ def train_classifier(data: Path, seed: int, epochs: int) -> tuple[LegClassifier,
 
 
 def _with_threshold(classifier: LegClassifier, threshold: float) -> LegClassifier:
-    layers = classifier.layers
-    return LegClassifier(classifier.mean, classifier.scale, layers, threshold)
+    return LegClassifier(classifier.model, threshold)
 
 
 def _run(args: argparse.Namespace, command: str) -> None:
@@ -255,10 +269,8 @@ def _run(args: argparse.Namespace, command: str) -> None:
         figures = evaluate_real(LegDetector(classifier), held["positive"], held["negative"])
     else:
         out = args.output or bundled_classifier()
-        classifier, figures = train_classifier(data, args.seed, args.epochs)
+        classifier, figures = train_classifier(data, args.seed, args.iterations)
         classifier.provenance["command"] = command
-        tmp = out.with_name(f".{out.stem}.tmp.npz")
-        classifier.save(tmp)
-        os.replace(tmp, out)
+        save_classifier(classifier, out)
         print(f"wrote {out} (threshold {classifier.threshold:.3f})")
     print(json.dumps({"held_out": figures}))

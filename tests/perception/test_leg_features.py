@@ -1,14 +1,10 @@
-"""The context features of the leg classifier, its refusal of files trained on other features,
-and the out-of-fold threshold rule of `sli-train legs`."""
+"""The context features of the leg classifier and the out-of-fold threshold rule of
+`sli-train legs`."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-import pytest
 
-from sli.perception.classifier import ClassifierError, LegClassifier
 from sli.perception.features import FEATURE_NAMES, MAX_NEIGHBOUR_M, beam_spacing, cluster_features
 from sli.perception.segmentation import Segmenter
 from sli.train.legs import fold_blocks, out_of_fold_probabilities, threshold_at
@@ -83,24 +79,6 @@ def test_a_scan_at_the_cluster_cap_gets_finite_features():
     assert len(clusters) == 256 and clusters.dropped > 0
     features = cluster_features(clusters, angles)
     assert features.shape == (256, len(FEATURE_NAMES)) and np.isfinite(features).all()
-
-
-def test_a_classifier_file_of_the_old_features_is_refused_in_one_line(tmp_path):
-    old_names = FEATURE_NAMES[:14]  # the features before the beam counts and the context
-    old = tmp_path / "old_legs.npz"
-    np.savez(
-        old,
-        features=np.array(old_names),
-        mean=np.zeros(14, np.float32),
-        scale=np.ones(14, np.float32),
-        w0=np.zeros((14, 1), np.float32),
-        b0=np.zeros(1, np.float32),
-        threshold=np.float64(0.5),
-        provenance=np.array(json.dumps({})),
-    )
-    with pytest.raises(ClassifierError, match="trained on other features") as exc:
-        LegClassifier.load(old)
-    assert "\n" not in str(exc.value)
 
 
 class Memoriser:

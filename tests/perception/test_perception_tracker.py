@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from sli.perception.classifier import LegClassifier
 from sli.perception.detector import LegDetector
 from sli.perception.features import FEATURE_NAMES
 from sli.perception.pipeline import PeoplePerception
@@ -58,18 +57,24 @@ def test_two_people_crossing_far_apart_keep_their_ids():
     assert report.positions[0, 0] > report.positions[1, 0]  # they passed each other
 
 
+class NarrowClustersAreLegs:
+    """Clusters narrower than 0.5 m are legs."""
+
+    threshold = 0.5
+
+    def probabilities(self, features: np.ndarray) -> np.ndarray:
+        return (features[:, FEATURE_NAMES.index("width")] < 0.5).astype(np.float32)
+
+
 def test_a_standing_person_stays_put_in_the_odometry_frame_while_the_robot_turns():
     params = SimParams()
     world = custom_world((0.0, 0.0, 0.0), (9.0, 0.0), obstacles=Obstacles(), params=params)
     person = np.array([2.5, 1.0])
     offset = np.array([0.0, params.leg_spacing / 2])
     legs = np.array([[*(person + offset), 0.08], [*(person - offset), 0.08]])
-    # A plain width rule (clusters narrower than 0.5 m are legs) keeps the learned model out
-    # of what this test is about: the motion compensation.
-    weights = np.zeros((len(FEATURE_NAMES), 1))
-    weights[FEATURE_NAMES.index("width"), 0] = -50.0
-    rule = LegClassifier(np.zeros(len(FEATURE_NAMES)), np.ones(len(FEATURE_NAMES)),
-                         [(weights, np.array([25.0]))], 0.5)  # fmt: skip
+    # A plain width rule keeps the learned model out of what this test is about: the motion
+    # compensation.
+    rule = NarrowClustersAreLegs()
     perception = PeoplePerception(LegDetector(rule))
     rng = np.random.default_rng(0)
     for _ in range(40):

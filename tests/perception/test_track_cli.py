@@ -76,8 +76,8 @@ def test_garbage_and_a_bad_classifier_are_refused(tmp_path, real_data):
     truncated = tmp_path / "cut.bag"
     truncated.write_bytes((real_data / "laser" / "olin-urg04lx-lidar.bag").read_bytes()[:5000])
     assert "cut.bag" in refused(track(truncated))
-    bad = tmp_path / "legs.npz"
-    bad.write_text("no arrays")
+    bad = tmp_path / "legs.onnx"
+    bad.write_text("no model")
     assert "not a leg classifier" in refused(
         track(DATA / "emulated_turtlebot.mcap", "--classifier", bad)
     )

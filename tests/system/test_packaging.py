@@ -41,7 +41,7 @@ def test_wheel_holds_every_module_and_the_bundled_model(tmp_path):
             rel = source.relative_to(ROOT / folder)
             assert "/".join((*package.split("."), *rel.parts)) in names, source
     assert "sli/runtime/models/default.onnx" in names
-    assert "sli/perception/models/legs.npz" in names  # the leg classifier of --pedestrians laser
+    assert "sli/perception/models/legs.onnx" in names  # the leg classifier of --pedestrians laser
 
 
 def test_the_robot_install_pulls_neither_torch_nor_ray():

@@ -34,8 +34,8 @@ def test_init_takes_the_largest_seed(tmp_path, capsys):
         ["label", "render", "labels.npz", "--out", "review", "--count", "0"],
         ["label", "render", "labels.npz", "--out", "review", "--start", "9" * 23],
         ["legs", "--seed", "-1"],
-        ["legs", "--epochs", "0"],
-        ["legs", "--output", "/nonexistent/legs.npz"],
+        ["legs", "--iterations", "0"],
+        ["legs", "--output", "/nonexistent/legs.onnx"],
     ],
 )
 def test_commands_refuse_a_bad_number_by_name(capsys, args):
