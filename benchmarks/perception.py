@@ -21,6 +21,8 @@ import platform
 import numpy as np
 from timing import wall_and_cpu_us
 
+from sli.perception.classifier import load_classifier
+from sli.perception.detector import LegDetector
 from sli.perception.pipeline import PeoplePerception
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
@@ -41,7 +43,9 @@ def scans(people: int, count: int) -> list[tuple[np.ndarray, np.ndarray, float, 
 def measure(people: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Wall-clock and CPU milliseconds per scan, the first tenth (the tracks start) untimed."""
     data = iter(scans(people, count))
-    perception = PeoplePerception()
+    # The classifier made for simulated legs, so that the tracker gets as many people as the
+    # scans hold; the one for real lasers is a model of the same size.
+    perception = PeoplePerception(LegDetector(load_classifier("sim")))
     warmup = count // 10
     wall, cpu = wall_and_cpu_us(lambda: perception.update(*next(data)), count - warmup, warmup)
     tracks = len(perception.tracker.report().ids)

@@ -8,8 +8,10 @@ have a reported track within 0.3 m: recall. Velocity error: |v_track − v_true|
 An ID switch: a pedestrian matched by another track id than at its previous match. False
 tracks: reported tracks farther than 0.5 m from every pedestrian, per step.
 
-Real scans (needs the leg bags, `$SLI_SHARED_DATA/laser/legs`): the held-out figures of
-`sli-train legs --evaluate` (leg recall within 0.15 m, false legs per negative scan).
+The simulator's scans go through the bundled classifier for them (`sim`), the real ones through
+the one the robot runs (`real`). Real scans (needs the leg bags, `$SLI_SHARED_DATA/laser/legs`):
+the held-out figures of `sli-train legs --evaluate` (leg recall within 0.15 m, false legs per
+negative scan), of both bundled classifiers.
 
     .venv/bin/python benchmarks/perception_accuracy.py [--episodes 100] [--seed 0]
 
@@ -28,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sli.drivers.laser_pedestrians import WorldLaserTracks
+from sli.perception.classifier import BUNDLED, load_classifier
 from sli.perception.detector import LegDetector
 from sli.sim.scenarios import make_world
 from sli.train.legs import DEFAULT_SHARED, evaluate_real, split_real
@@ -106,7 +109,11 @@ def real_figures() -> dict | None:
         print(f"no leg recordings in {data}: real figures left out", file=sys.stderr)
         return None
     _, held = split_real(data)
-    return evaluate_real(LegDetector(), held["positive"], held["negative"])
+    figures = {}
+    for domain in BUNDLED:
+        detector = LegDetector(load_classifier(domain))
+        figures[domain] = evaluate_real(detector, held["positive"], held["negative"])
+    return figures
 
 
 def main() -> None:
@@ -118,8 +125,8 @@ def main() -> None:
     sim = sim_figures(args.episodes, args.seed)
     print("simulator:", json.dumps(sim), f"({time.monotonic() - start:.0f} s)")
     real = real_figures()
-    print("real held-out:", json.dumps(real))
-    real = real or {}
+    print("real held-out, by classifier:", json.dumps(real))
+    real = (real or {}).get("real", {})
     print(
         f"sim_recall={sim['recall']} vel_err_median={sim['velocity_error_median']} "
         f"id_switches={sim['id_switches']} real_recall={real.get('recall')} "

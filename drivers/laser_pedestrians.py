@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from sli.drivers.base import Odometry, Scan, Tracks
+from sli.perception.classifier import load_classifier
+from sli.perception.detector import LegDetector
 from sli.perception.pipeline import PeopleFrame, PeoplePerception
 
 
@@ -27,8 +29,10 @@ def _tracks(frame: PeopleFrame, stamp_ns: int) -> Tracks:
 
 
 class LaserPedestrians:
-    def __init__(self, perception: PeoplePerception | None = None) -> None:
-        self.perception = perception or PeoplePerception(keep_timings=0)
+    def __init__(self, classifier: str = "real") -> None:
+        """`classifier`: a bundled leg classifier ("real", "sim") or a classifier file; a
+        ClassifierError (a ValueError) says in one line what is wrong with it."""
+        self.perception = PeoplePerception(LegDetector(load_classifier(classifier)), keep_timings=0)
         self.frame: PeopleFrame | None = None  # the newest result, legs included
         self.scan_ns: int | None = None  # what the last call's new scan cost (None: no new scan)
         self._tracks: Tracks | None = None
@@ -61,7 +65,8 @@ class WorldLaserTracks:
     per world time step."""
 
     def __init__(self, seed: int) -> None:
-        self.perception = PeoplePerception(keep_timings=0)
+        detector = LegDetector(load_classifier("sim"))  # the simulator's legs
+        self.perception = PeoplePerception(detector, keep_timings=0)
         self.rng = np.random.default_rng([seed, 0x1E65])
         self._t = -1
         self._report: tuple = ()

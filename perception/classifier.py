@@ -37,8 +37,13 @@ class LegScorer(Protocol):
     def probabilities(self, features: np.ndarray) -> np.ndarray: ...
 
 
-def bundled_classifier() -> Path:
-    return Path(str(resources.files("sli.perception") / "models" / "legs.onnx"))
+# The bundled classifiers, by the lasers they are for: "real" was trained on the real annotated
+# scans alone, "sim" on those and the simulator's legs (docs/perception.md says why two).
+BUNDLED = {"real": "legs.onnx", "sim": "legs_sim.onnx"}
+
+
+def bundled_classifier(domain: str = "real") -> Path:
+    return Path(str(resources.files("sli.perception") / "models" / BUNDLED[domain]))
 
 
 def _session(model: bytes) -> ort.InferenceSession:
@@ -120,3 +125,8 @@ class LegClassifier:
             return np.zeros(0, np.float32)
         (out,) = self._session.run([OUTPUT], {self._input: rows})
         return out[:, 1]
+
+
+def load_classifier(choice: str) -> LegClassifier:
+    """A bundled classifier by its name in BUNDLED, or a classifier file."""
+    return LegClassifier.load(bundled_classifier(choice) if choice in BUNDLED else Path(choice))

@@ -1,6 +1,6 @@
 """`sli-track FILE`: people from the laser scans of a file, one JSON line per scan.
 
-    sli-track FILE [--topic /scan] [--summary] [--classifier legs.onnx]
+    sli-track FILE [--topic /scan] [--summary] [--classifier real|sim|FILE]
 
 FILE is a ROS 1 bag or ROS 2 bag folder with a sensor_msgs/LaserScan topic (read with
 `rosbags`), a CARMEN log (plain or gzip, its FLASER lines) or an MCAP recording of ours. Each
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sli.options.parser import OneLineParser
-from sli.perception.classifier import ClassifierError, LegClassifier
+from sli.perception.classifier import ClassifierError, load_classifier
 from sli.perception.detector import LegDetector
 from sli.perception.pipeline import PeoplePerception
 
@@ -174,7 +174,7 @@ def _line(t: float, frame) -> str:
 
 def run(args: argparse.Namespace) -> None:
     try:
-        classifier = LegClassifier.load(args.classifier)
+        classifier = load_classifier(args.classifier)
     except ClassifierError as exc:
         raise TrackError(str(exc)) from None
     perception = PeoplePerception(LegDetector(classifier))
@@ -197,7 +197,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("file", help="ROS bag, CARMEN log or MCAP recording")
     p.add_argument("--topic", help="LaserScan topic (default: the only one; /scan in MCAP)")
     p.add_argument("--summary", action="store_true", help="counts and timing only")
-    p.add_argument("--classifier", type=Path, help="leg classifier (default: the bundled one)")
+    p.add_argument(
+        "--classifier",
+        default="real",
+        metavar="real|sim|FILE",
+        help="leg classifier: the bundled one for real lasers (default), the one for the "
+        "simulator's, or a file",
+    )
     args = p.parse_args(argv)
     try:
         run(args)

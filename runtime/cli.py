@@ -18,7 +18,7 @@ import time
 from contextlib import ExitStack
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sli.drivers.base import Robot, RobotError
 from sli.drivers.recording import Recorder
@@ -48,6 +48,9 @@ from sli.runtime.zenoh_session import (
     options_from_args,
 )
 from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
+
+if TYPE_CHECKING:  # the laser tracker (scipy) loads only when --pedestrians laser asks for it
+    from sli.drivers.laser_pedestrians import LaserPedestrians
 
 ROBOTS = ("sim", "kobuki", "replay")
 SHUTDOWN_LINGER_S = 0.2
@@ -178,6 +181,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="pedestrian tracks: the simulator's, the robot's own laser people tracker, an "
         "external tracker on sli/<id>/pedestrians or on ROS 2 /people (with --ros2), or none "
         "(default: sim on the simulator, laser on a real robot, none on a replay)",
+    )
+    nav.add_argument(
+        "--leg-classifier",
+        metavar="real|sim|FILE",
+        help="leg classifier of --pedestrians laser: the bundled one for real lasers, the one "
+        "for the simulator's, or a file (default: sim on the simulator, real otherwise)",
     )
 
     safety = p.add_argument_group("safety (timeouts in s, at most 1; docs/safety.md)")
@@ -330,6 +339,20 @@ def _load(args: argparse.Namespace) -> tuple[Policy, BeepArbiter, LoopConfig, Sa
     return policy, arbiter, config, safety
 
 
+def _laser_people(args: argparse.Namespace, config: LoopConfig) -> LaserPedestrians | None:
+    """The laser people tracker of `--pedestrians laser`, with the classifier its laser needs."""
+    if config.pedestrians != "laser":
+        if args.leg_classifier is not None:
+            raise UsageError("--leg-classifier needs --pedestrians laser")
+        return None
+    from sli.drivers.laser_pedestrians import LaserPedestrians
+
+    try:
+        return LaserPedestrians(args.leg_classifier or ("sim" if args.robot == "sim" else "real"))
+    except ValueError as exc:
+        raise UsageError(f"--leg-classifier: {exc}") from None
+
+
 def enabled_inputs(args: argparse.Namespace) -> tuple[str, ...]:
     """The inputs that can move the robot and are switched on, for the status line and events."""
     if not args.accept_goals:
@@ -417,6 +440,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     policy, arbiter, config, safety = _load(args)
+    laser_people = _laser_people(args, config)
     goal = parse_goal(args.goal) if args.goal else None
     clock = VirtualClock() if args.fast else RealClock()
     robot_id = args.robot_id or args.robot
@@ -471,6 +495,7 @@ def _run(args: argparse.Namespace) -> int:
             ),
             ros2=ros2,
             live_view=live_view,
+            laser_people=laser_people,
         )
         loops.append(loop)
         stops: list[str] = []

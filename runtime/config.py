@@ -70,7 +70,14 @@ KEYS: tuple[Key, ...] = (
     Key("navigation", "beep_threshold", "beep_threshold", float),
     Key("navigation", "beep_hysteresis", "beep_hysteresis", float),
     Key("navigation", "beep_interval", "beep_interval", float),
-    Key("navigation", "pedestrians", "pedestrians", str, choices=("sim", "zenoh", "ros2", "none")),
+    Key(
+        "navigation",
+        "pedestrians",
+        "pedestrians",
+        str,
+        choices=("sim", "laser", "zenoh", "ros2", "none"),
+    ),
+    Key("navigation", "leg_classifier", "leg_classifier", str),
     # safety: the timeouts are flags too, the limits live only here
     Key("safety", "scan_timeout", "scan_timeout", float),
     Key("safety", "odom_timeout", "odom_timeout", float),

@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from sli.runtime.recording import RunRecorder
 from sli.runtime.safety import SafeCommand, SafetySupervisor
 from sli.runtime.sdnotify import SdNotifier
 from sli.runtime.timing import LatencyHistogram, SampleRing
+
+if TYPE_CHECKING:  # the laser tracker (scipy) loads only when --pedestrians laser asks for it
+    from sli.drivers.laser_pedestrians import LaserPedestrians
 
 STAGES = ("read", "observe", "infer", "arbitrate", "act", "publish")
 
@@ -123,7 +126,10 @@ class Loop:
         recorder: RunRecorder | None = None,
         ros2: Ros2 | None = None,
         live_view: Outputs | None = None,
+        laser_people: LaserPedestrians | None = None,
     ) -> None:
+        """`laser_people`: the tracker of `--pedestrians laser` (default: the bundled classifier
+        for real lasers)."""
         self.robot = robot
         self.ros2 = ros2
         self._outputs = [o for o in (ros2, live_view) if o is not None]
@@ -157,8 +163,8 @@ class Loop:
         self._last_status_ns = 0
         self._stop_counts: dict[str, int] = {}
         self._device_connected: dict[str, bool] = {}
-        self.laser_people = None
-        if config.pedestrians == "laser":
+        self.laser_people = laser_people
+        if config.pedestrians == "laser" and laser_people is None:
             from sli.drivers.laser_pedestrians import LaserPedestrians
 
             self.laser_people = LaserPedestrians()

@@ -1,19 +1,21 @@
 """`sli-train legs`: train the leg classifier of `sli.perception` and measure it on real scans.
 
-    sli-train legs [--data ../shared/data/laser/legs] [-o perception/models/legs.onnx]
-    sli-train legs --evaluate [--model FILE]     (held-out figures of an existing classifier)
+    sli-train legs [--domain real|sim] [--data ../shared/data/laser/legs] [-o FILE]
+    sli-train legs --evaluate [--model real|sim|FILE]  (held-out figures of a classifier)
 
-Training uses the simulator's two-leg pedestrians (random worlds, seeds from 100000 up, away
-from the evaluation seeds) and the real annotated bags except the held-out ones: positive bag
-HELD_OUT_POSITIVE and the last HELD_OUT_NEGATIVE fraction of every negative topic. The model
-is scikit-learn's histogram gradient boosting on `sli.perception.features`, exported to ONNX by
-skl2onnx (training extras only: the robot runs it on onnxruntime). Its threshold is the lowest
-one that keeps false legs on the training negative scans at or under TARGET_FP_PER_SCAN, counted
-on out-of-fold scores: the training negative scans (bag order: each topic in time order, the
-topics back to back) are cut into THRESHOLD_FOLDS contiguous blocks, and each block is scored by
-a model refitted without it (same seed, rounds and other data). A model's own scores of its
-training scans are too low a bar: that threshold lets several times the target through on
-held-out scans.
+Training uses the real annotated bags except the held-out ones (positive bag HELD_OUT_POSITIVE
+and the last HELD_OUT_NEGATIVE fraction of every negative topic) and, for the simulator's
+lasers (`--domain sim`), the simulator's two-leg pedestrians too (random worlds, seeds from
+100000 up, away from the evaluation seeds), which take SIM_SHARE of the loss. The default
+`--domain real` writes the bundled `legs.onnx`, `--domain sim` the bundled `legs_sim.onnx`.
+The model is scikit-learn's histogram gradient boosting on `sli.perception.features`, exported
+to ONNX by skl2onnx (training extras only: the robot runs it on onnxruntime). Its threshold is
+the lowest one that keeps false legs on the training negative scans at or under
+TARGET_FP_PER_SCAN, counted on out-of-fold scores: the training negative scans (bag order: each
+topic in time order, the topics back to back) are cut into THRESHOLD_FOLDS contiguous blocks,
+and each block is scored by a model refitted without it (same seed, rounds and other data). A
+model's own scores of its training scans are too low a bar: that threshold lets several times
+the target through on held-out scans.
 """
 
 from __future__ import annotations
@@ -30,10 +32,12 @@ import numpy as np
 from sli.options.numbers import SEED_MAX, integer
 from sli.options.paths import writable_file
 from sli.perception.classifier import (
+    BUNDLED,
     ClassifierError,
     LegClassifier,
     LegScorer,
     bundled_classifier,
+    load_classifier,
 )
 from sli.perception.detector import LegDetector
 from sli.perception.segmentation import Segmenter
@@ -52,7 +56,7 @@ POSITIVE_BAGS = (3, 4, 6, 7)
 HELD_OUT_POSITIVE = 7
 HELD_OUT_NEGATIVE = 0.3  # the last 30 % of each negative topic, in time order
 TARGET_FP_PER_SCAN = 0.3  # the issue's bound on false legs per negative scan
-REAL_SHARE = 0.7  # of the training loss: real clusters; the rest is simulated ones
+SIM_SHARE = 0.3  # --domain sim: of the training loss, simulated clusters; the rest real ones
 SIM_SEEDS = range(100_000, 100_150)
 THRESHOLD_FOLDS = 5  # contiguous blocks of the training negative scans, for the threshold
 MAX_ITERATIONS = 10_000  # boosting rounds; the bundled classifier took 100
@@ -66,12 +70,19 @@ def add_legs_command(sub: argparse._SubParsersAction) -> None:
         help="train the leg classifier (simulated legs + real annotated scans)",
         description=__doc__.split("\n\n")[2],
     )
+    p.add_argument(
+        "--domain",
+        choices=tuple(BUNDLED),
+        default="real",
+        help="real: the real scans only, for real lasers (default); sim: with simulated legs, "
+        "for the simulator",
+    )
     p.add_argument("--data", type=Path, default=None, help="folder of the annotated leg bags")
     p.add_argument(
         "-o", "--output", type=writable_file, default=None, help="classifier file to write"
     )
     p.add_argument("--evaluate", action="store_true", help="only evaluate --model on held-out")
-    p.add_argument("--model", type=Path, default=None, help="classifier for --evaluate")
+    p.add_argument("--model", default="real", help="classifier for --evaluate: real, sim or a file")
     p.add_argument("--seed", type=integer(0, SEED_MAX), default=0)
     p.add_argument(
         "--iterations",
@@ -203,22 +214,29 @@ def out_of_fold_probabilities(
     return np.concatenate(scores) if scores else np.zeros(0)
 
 
-def train_classifier(data: Path, seed: int, iterations: int) -> tuple[LegClassifier, dict]:
+def train_classifier(
+    data: Path, seed: int, iterations: int, domain: str
+) -> tuple[LegClassifier, dict]:
     segmenter = Segmenter()
     train, held = split_real(data)
     fp, lp = label_real(train["positive"], segmenter)
     negatives = [label_real([scan], segmenter)[0] for scan in train["negative"]]
     fn = np.concatenate(negatives)
-    from sli.sim.params import SimParams
+    sim_share = SIM_SHARE if domain == "sim" else 0.0
+    fs, ls = np.zeros((0, fp.shape[1]), np.float32), np.zeros(0)
+    if sim_share:
+        from sli.sim.params import SimParams
 
-    fs, ls = label_simulated(simulated_scans(SIM_SEEDS), segmenter, SimParams().leg_radius)
+        fs, ls = label_simulated(simulated_scans(SIM_SEEDS), segmenter, SimParams().leg_radius)
 
     def fit(neg: np.ndarray) -> LegClassifier:
         features = np.concatenate([fp, neg, fs]).astype(np.float32)
         real = np.concatenate([lp, np.zeros(len(neg))])
         labels = np.concatenate([real, ls])
-        weights = np.concatenate([_balanced(real, REAL_SHARE), _balanced(ls, 1.0 - REAL_SHARE)])
-        return fit_classifier(features, labels, weights, seed, iterations)
+        weights = [_balanced(real, 1.0 - sim_share)]
+        if sim_share:
+            weights.append(_balanced(ls, sim_share))
+        return fit_classifier(features, labels, np.concatenate(weights), seed, iterations)
 
     classifier = fit(fn)
     in_sample = threshold_at(classifier.probabilities(fn), len(negatives))
@@ -234,8 +252,9 @@ def train_classifier(data: Path, seed: int, iterations: int) -> tuple[LegClassif
         "command": "sli-train legs",
         "seed": seed,
         "model": "scikit-learn HistGradientBoostingClassifier",
+        "domain": domain,
         "iterations": iterations,
-        "real_share": REAL_SHARE,
+        "sim_share": sim_share,
         "target_false_legs_per_scan": TARGET_FP_PER_SCAN,
         "threshold_rule": (
             f"out-of-fold: {THRESHOLD_FOLDS} contiguous blocks of the training negative scans"
@@ -243,7 +262,7 @@ def train_classifier(data: Path, seed: int, iterations: int) -> tuple[LegClassif
         "in_sample_threshold": round(in_sample, 4),
         "held_out_positive_bag": HELD_OUT_POSITIVE,
         "held_out_negative_fraction": HELD_OUT_NEGATIVE,
-        "sim_seeds": [SIM_SEEDS.start, SIM_SEEDS.stop],
+        **({"sim_seeds": [SIM_SEEDS.start, SIM_SEEDS.stop]} if sim_share else {}),
         "training": counts,
     }
     figures = evaluate_real(LegDetector(classifier, segmenter), held["positive"], held["negative"])
@@ -262,14 +281,14 @@ def _run(args: argparse.Namespace, command: str) -> None:
     data = _data_dir(args)
     if args.evaluate:
         try:
-            classifier = LegClassifier.load(args.model)
+            classifier = load_classifier(args.model)
         except ClassifierError as exc:
             raise _usage(str(exc)) from None
         _, held = split_real(data)
         figures = evaluate_real(LegDetector(classifier), held["positive"], held["negative"])
     else:
-        out = args.output or bundled_classifier()
-        classifier, figures = train_classifier(data, args.seed, args.iterations)
+        out = args.output or bundled_classifier(args.domain)
+        classifier, figures = train_classifier(data, args.seed, args.iterations, args.domain)
         classifier.provenance["command"] = command
         save_classifier(classifier, out)
         print(f"wrote {out} (threshold {classifier.threshold:.3f})")

@@ -17,6 +17,7 @@ from sli.perception.classifier import (
     ClassifierError,
     LegClassifier,
     bundled_classifier,
+    load_classifier,
 )
 from sli.perception.features import FEATURE_NAMES
 from sli.train.legs import fit_classifier, save_classifier
@@ -103,11 +104,17 @@ def test_a_missing_file_is_refused_by_name(tmp_path):
         LegClassifier.load(tmp_path / "nothing.onnx")
 
 
-def test_the_bundled_classifier_carries_its_held_out_figures():
-    bundled = LegClassifier.load(bundled_classifier())
+@pytest.mark.parametrize("domain", ["real", "sim"])
+def test_each_bundled_classifier_says_what_it_was_trained_on(domain):
+    bundled = load_classifier(domain)
+    assert bundled.provenance["domain"] == domain
+    assert bundled.provenance["command"] == f"sli-train legs --domain {domain} --seed 0"
+    # The classifier for real lasers never saw a simulated leg; the simulator's did.
+    assert (bundled.provenance["training"]["sim_leg_clusters"] > 0) == (domain == "sim")
     held = bundled.provenance["held_out"]
     assert held["annotated_legs"] > 0 and 0.0 < held["recall"] <= 1.0
     assert bundled.provenance["threshold_rule"].startswith("out-of-fold")
+    assert load_classifier(str(bundled_classifier(domain))).model == bundled.model
 
 
 def test_copies_and_pickles_score_like_the_original(trained, data):

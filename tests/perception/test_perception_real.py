@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from sli.drivers.recording import RecordingWriter
-from sli.perception.classifier import ClassifierError, LegClassifier
+from sli.perception.classifier import ClassifierError, LegClassifier, load_classifier
 from sli.perception.detector import LegDetector
 from sli.train.leg_data import read_negative_bag, read_positive_bag
 from sli.train.legs import evaluate_real
@@ -32,12 +32,24 @@ def test_held_out_real_scans_recall_and_false_legs(extract):
     print("held-out extract:", figures)
     assert figures["positive_scans"] == 30 and figures["negative_scans"] == 30
     assert figures["annotated_legs"] > 30
-    # Bounds below what the bundled model measures on this extract: 0.12 recall (5 of 41 legs) at
-    # 0.07 false legs per scan. The whole held-out set (385 legs, 392 negative scans) gives 0.56
-    # and 0.25, short of the 0.9 recall target (docs/perception.md); a broken pipeline gives ~0
-    # recall, or, with the threshold of a broken rule, several false legs per scan.
-    assert figures["recall"] >= 0.07
+    # Bounds below what the bundled model for real lasers measures on this extract: 0.32 recall
+    # (13 of 41 legs) at no false leg. The whole held-out set (385 legs, 392 negative scans) gives
+    # 0.63 and 0.20, short of the 0.9 recall target (docs/perception.md); a broken pipeline gives
+    # ~0 recall, or, with the threshold of a broken rule, several false legs per scan.
+    assert figures["recall"] >= 0.2
     assert figures["false_legs_per_scan"] <= 0.5
+
+
+def test_the_classifier_for_real_lasers_finds_more_real_legs_than_the_simulators(extract):
+    positive = read_positive_bag(extract)
+    negative = read_negative_bag(extract)["/right_scan"]
+    real, sim = (
+        evaluate_real(LegDetector(load_classifier(d)), positive, negative) for d in ("real", "sim")
+    )
+    print("extract, real / sim classifier:", real, sim)
+    # Measured: 13 / 41 legs at no false leg against 5 / 41 at 0.07 per scan.
+    assert real["recall"] > sim["recall"]
+    assert real["false_legs_per_scan"] <= sim["false_legs_per_scan"] + 0.1
 
 
 def test_a_file_that_is_not_a_classifier_is_refused(tmp_path):
@@ -55,7 +67,7 @@ def test_sli_track_writes_one_json_line_per_scan(extract):
     lines = [json.loads(line) for line in out.stdout.splitlines()]
     assert len(lines) == 30
     assert all(set(line) == {"t", "legs", "people"} for line in lines)
-    assert sum(len(line["legs"]) for line in lines) >= 5  # 9 with the bundled classifier
+    assert sum(len(line["legs"]) for line in lines) >= 10  # 17 with the bundled real classifier
     assert lines[1]["t"] > lines[0]["t"]
     people = [p for line in lines for p in line["people"]]
     assert people and set(people[0]) == {"id", "x", "y", "vx", "vy"}

@@ -39,6 +39,12 @@ def test_file_sets_options_and_the_command_line_overrides_it(tmp_path):
     assert args.safety_v_max == 0.4  # the rest of the file still holds
 
 
+def test_the_laser_tracker_and_its_classifier_are_keys_of_the_file(tmp_path):
+    path = write(tmp_path, '[navigation]\npedestrians = "laser"\nleg_classifier = "sim"\n')
+    args = cli.parse_args(["--config", str(path)])
+    assert (args.pedestrians, args.leg_classifier) == ("laser", "sim")
+
+
 def test_print_config_is_a_file_that_reads_back_the_same(tmp_path, capsys):
     shipped = ROOT / "systemd" / "robot.toml"
     assert cli.main(["--config", str(shipped), "--print-config", "--seed", "7"]) == 0

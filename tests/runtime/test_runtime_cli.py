@@ -57,6 +57,11 @@ def test_fast_episodes_write_stats_without_torch(tmp_path):
         (["--beep-hysteresis", "0.7"], "--beep-threshold/--beep-hysteresis: hysteresis"),
         (["--robot", "kobuki", "--fast"], "--fast"),
         (["--robot", "kobuki", "--pedestrians", "sim"], "--pedestrians sim"),
+        (["--leg-classifier", "sim"], "--leg-classifier needs --pedestrians laser"),
+        (
+            ["--pedestrians", "laser", "--leg-classifier", "/nonexistent.onnx"],
+            "--leg-classifier: /nonexistent.onnx: cannot read it",
+        ),
         (["--zenoh-config", "/nonexistent.json5"], "zenoh config"),
         (["--scan-timeout", "-1"], "--scan-timeout"),
     ],

@@ -22,5 +22,6 @@ def test_service_arguments_parse():
     assert argv == ["--config", "/etc/sli/robot.toml"]  # where install.sh puts robot.toml
     args = parse_args(["--config", str(ROOT / "systemd" / "robot.toml")])
     assert args.robot == "kobuki"
+    assert (args.pedestrians, args.leg_classifier) == ("laser", "real")
     assert (args.kobuki_port, args.hokuyo_port) == ("/dev/kobuki", "/dev/hokuyo")
     assert args.realtime

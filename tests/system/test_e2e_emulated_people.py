@@ -1,6 +1,8 @@
 """`sli-runtime --robot kobuki` with no --pedestrians flag on the digital twin: the laser people
 tracker is the default, the robot drives to its goal, and the tracks it publishes on
-sli/<id>/pedestrians/tracked match the simulated pedestrians."""
+sli/<id>/pedestrians/tracked match the simulated pedestrians. The twin's laser is the
+simulator's, so the run takes the leg classifier made for it (`--leg-classifier sim`); the
+default one, trained on real scans alone, measured 0.88 recall here (docs/perception.md)."""
 
 from __future__ import annotations
 
@@ -38,7 +40,8 @@ def people_twin(tmp_path) -> DigitalTwin:
 def test_default_laser_tracks_match_the_people_and_the_robot_reaches_its_goal(tmp_path):
     twin = people_twin(tmp_path)
     stats = tmp_path / "stats.json"
-    with runtime_on_twin(twin, "--stats-json", str(stats), goal="4,0", pedestrians=None) as run:
+    extra = ("--stats-json", str(stats), "--leg-classifier", "sim")
+    with runtime_on_twin(twin, *extra, goal="4,0", pedestrians=None) as run:
         wait_for(
             lambda: any(e.get("reason") == "goal_reached" for e in list(run.events)),
             60,
