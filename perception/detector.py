@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sli.perception.classifier import LegClassifier, LegScorer
-from sli.perception.features import centroids, cluster_features
+from sli.perception.features import cluster_features
 from sli.perception.segmentation import Segmenter
 
 
@@ -28,4 +28,4 @@ class LegDetector:
         clusters = self.segmenter(ranges, angles)
         prob = self.classifier.probabilities(cluster_features(clusters, angles))
         leg = prob >= self.classifier.threshold
-        return Legs(centroids(clusters)[leg], prob[leg], len(clusters), clusters.dropped)
+        return Legs(clusters.centroids[leg], prob[leg], len(clusters), clusters.dropped)

@@ -59,12 +59,31 @@ def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
         return np.zeros((0, len(FEATURE_NAMES)), np.float32)
     n = c.counts.astype(np.float64)
     labels = c.labels
-    cx = np.add.reduceat(c.x, c.starts) / n
-    cy = np.add.reduceat(c.y, c.starts) / n
+    cx, cy = c.centroids.T
     u, v = c.x - cx[labels], c.y - cy[labels]
     uu, vv, uv = u * u, v * v, u * v
-    sums = np.add.reduceat(np.stack([uu, vv, uv, uu * u + uv * v, uv * u + vv * v], 1), c.starts)
-    suu, svv, suv, su3, sv3 = sums.T
+    # Chord from the first to the last point; its normal points at the sensor.
+    last = c.starts + c.counts - 1
+    x0, y0 = c.x[c.starts], c.y[c.starts]
+    dx, dy = c.x[last] - x0, c.y[last] - y0
+    width = np.hypot(dx, dy)
+    nx, ny = -dy, dx
+    dist = (c.x - x0[labels]) * nx[labels] + (c.y - y0[labels]) * ny[labels]
+    # Inscribed angles at the inner points; the end points get weight 0.
+    inner = np.ones(len(c.x))
+    inner[c.starts] = 0.0
+    inner[last] = 0.0
+    ax, ay = x0[labels] - c.x, y0[labels] - c.y
+    bx, by = c.x[last][labels] - c.x, c.y[last][labels] - c.y
+    angle = np.abs(np.arctan2(ax * by - ay * bx, ax * bx + ay * by)) * inner
+    step = np.empty(len(c.x))
+    step[:-1] = np.hypot(np.diff(c.x), np.diff(c.y))
+    step[last] = 0.0  # no step from one cluster's last point to the next one's first
+    # Every per-cluster sum in one pass over the points.
+    cubes = (uu * u + uv * v, uv * u + vv * v)
+    columns = (uu, vv, uv, *cubes, dist, inner, angle, angle * angle, step)
+    sums = np.add.reduceat(np.column_stack(columns), c.starts)
+    suu, svv, suv, su3, sv3, dist_sum, inner_n, angle_sum, angle_sq_sum, path = sums.T
     # Principal spreads: eigenvalues of the 2x2 covariance.
     half_trace = (suu + svv) / (2.0 * n)
     root = np.sqrt(((suu - svv) / (2.0 * n)) ** 2 + (suv / n) ** 2)
@@ -82,30 +101,12 @@ def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
     off = np.hypot(u - uc[labels], v - vc[labels]) - radius[labels]
     residual = np.sqrt(np.add.reduceat(off * off, c.starts) / n)
     residual = np.where(flat, minor, residual)
-    # Chord from the first to the last point; its normal points at the sensor.
-    last = c.starts + c.counts - 1
-    x0, y0 = c.x[c.starts], c.y[c.starts]
-    dx, dy = c.x[last] - x0, c.y[last] - y0
-    width = np.hypot(dx, dy)
-    nx, ny = -dy, dx
     toward = nx * -x0 + ny * -y0 < 0.0
     sign = np.where(toward, -1.0, 1.0) / np.maximum(width, 1e-9)
-    dist = (c.x - x0[labels]) * nx[labels] + (c.y - y0[labels]) * ny[labels]
-    bulge = np.add.reduceat(dist, c.starts) * sign / n
-    # Inscribed angles at the inner points; the end points get weight 0.
-    inner = np.ones(len(c.x))
-    inner[c.starts] = 0.0
-    inner[last] = 0.0
-    ax, ay = x0[labels] - c.x, y0[labels] - c.y
-    bx, by = c.x[last][labels] - c.x, c.y[last][labels] - c.y
-    angle = np.abs(np.arctan2(ax * by - ay * bx, ax * bx + ay * by))
-    inner_n = np.maximum(np.add.reduceat(inner, c.starts), 1.0)
-    a_mean = np.add.reduceat(angle * inner, c.starts) / inner_n
-    a_sq = np.add.reduceat(angle * angle * inner, c.starts) / inner_n
-    step = np.hypot(np.diff(c.x), np.diff(c.y))
-    step = np.append(step, 0.0)
-    step[last] = 0.0  # no step from one cluster's last point to the next one's first
-    path = np.add.reduceat(step, c.starts)
+    bulge = dist_sum * sign / n
+    inner_n = np.maximum(inner_n, 1.0)
+    a_mean = angle_sum / inner_n
+    a_sq = angle_sq_sum / inner_n
     out = np.empty((k, len(FEATURE_NAMES)), np.float32)
     out[:, 0] = np.hypot(cx, cy)
     out[:, 1] = width
@@ -145,11 +146,3 @@ def _neighbours(cx: np.ndarray, cy: np.ndarray, width: np.ndarray) -> np.ndarray
     out[:, : nearest.shape[1]] = nearest
     out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[order[:, 0]]], 0.0)
     return out
-
-
-def centroids(c: Clusters) -> np.ndarray:
-    """Cluster centroids [k, 2] in the laser frame."""
-    if len(c) == 0:
-        return np.zeros((0, 2))
-    n = c.counts.astype(np.float64)
-    return np.column_stack([np.add.reduceat(c.x, c.starts) / n, np.add.reduceat(c.y, c.starts) / n])

@@ -11,24 +11,23 @@ DEFAULT_MAX_PAIR_M = 0.5  # centre-to-centre distance of a person's two legs in 
 def pair_legs(
     legs: np.ndarray, max_pair: float = DEFAULT_MAX_PAIR_M
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Person positions [p, 2] (a pair's midpoint or a lone leg) from leg positions [n, 2], and
-    whether each came from two legs [p]."""
+    """Person positions [p, 2] (the pairs' midpoints, then the lone legs) from leg positions
+    [n, 2], and whether each came from two legs [p]."""
+    legs = np.asarray(legs, np.float64).reshape(-1, 2)
     n = len(legs)
     if n < 2:
-        return np.asarray(legs, np.float64).reshape(n, 2), np.zeros(n, bool)
-    d = np.hypot(*(legs[:, None, :] - legs[None, :, :]).transpose(2, 0, 1))
-    i, j = np.triu_indices(n, 1)
-    close = d[i, j] <= max_pair
-    i, j = i[close], j[close]
+        return legs.copy(), np.zeros(n, bool)
+    d = np.hypot(legs[:, None, 0] - legs[None, :, 0], legs[:, None, 1] - legs[None, :, 1])
+    i, j = np.nonzero(np.triu(d <= max_pair, 1))
     order = np.argsort(d[i, j], kind="stable")
-    used = np.zeros(n, bool)
-    people, paired = [], []
+    # A handful of candidate pairs per scan: a plain loop over them is the cheapest greedy pass.
+    used = [False] * n
+    first, second = [], []
     for a, b in zip(i[order].tolist(), j[order].tolist(), strict=True):
         if not (used[a] or used[b]):
             used[a] = used[b] = True
-            people.append((legs[a] + legs[b]) / 2.0)
-            paired.append(True)
-    for a in np.flatnonzero(~used).tolist():
-        people.append(legs[a])
-        paired.append(False)
-    return np.array(people, np.float64).reshape(-1, 2), np.array(paired, bool)
+            first.append(a)
+            second.append(b)
+    alone = [k for k in range(n) if not used[k]]
+    people = np.concatenate([(legs[first] + legs[second]) / 2.0, legs[alone]])
+    return people, np.arange(len(people)) < len(first)

@@ -9,6 +9,7 @@ pathological scan costs a bounded time; `Clusters.dropped` counts the rest.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,10 +38,18 @@ class Clusters:
     def __len__(self) -> int:
         return len(self.starts)
 
-    @property
+    @functools.cached_property
     def labels(self) -> np.ndarray:
         """Cluster index of every point [m]."""
         return np.repeat(np.arange(len(self.starts)), self.counts)
+
+    @functools.cached_property
+    def centroids(self) -> np.ndarray:
+        """Cluster centroids [k, 2] in the laser frame (the features and the legs share them)."""
+        if not len(self.starts):
+            return np.zeros((0, 2))
+        sums = np.add.reduceat(np.column_stack([self.x, self.y]), self.starts)
+        return sums / self.counts[:, None]
 
 
 class _Trig:

@@ -59,6 +59,7 @@ class PersonTracker:
         self.confirmed = np.zeros(0, bool)
         self._next_id = 1
         self.births = 0
+        self._motion: tuple[float, np.ndarray, np.ndarray] | None = None  # dt, F, Q
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -99,48 +100,47 @@ class PersonTracker:
     def _predict(self, dt: float) -> None:
         if dt <= 0.0 or not len(self.ids):
             return
-        f = np.eye(4)
-        f[0, 2] = f[1, 3] = dt
-        q = self.config.accel_std**2
-        qp, qc, qv = q * dt**4 / 4.0, q * dt**3 / 2.0, q * dt**2
-        noise = np.array([[qp, 0, qc, 0], [0, qp, 0, qc], [qc, 0, qv, 0], [0, qc, 0, qv]])
+        if self._motion is None or self._motion[0] != dt:  # scans of one laser: one period
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = dt
+            q = self.config.accel_std**2
+            qp, qc, qv = q * dt**4 / 4.0, q * dt**3 / 2.0, q * dt**2
+            noise = np.array([[qp, 0, qc, 0], [0, qp, 0, qc], [qc, 0, qv, 0], [0, qc, 0, qv]])
+            self._motion = (dt, f, noise)
+        _, f, noise = self._motion
         self.x = self.x @ f.T
         self.p = f @ self.p @ f.T + noise
 
-    def _innovation(self, z: np.ndarray, r: np.ndarray):
-        """Residuals [n, m, 2], inverse innovation covariances [n, m, 2, 2], squared distances."""
-        a, b, c = self.p[:, 0, 0, None], self.p[:, 0, 1, None], self.p[:, 1, 1, None]
-        a, c = a + r[None], c + r[None]
-        b = np.broadcast_to(b, a.shape)
-        det = a * c - b * b
+    def _distances(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distances [n, m] of detections `z` from the predicted tracks."""
+        a = self.p[:, 0, 0, None] + r[None]
+        c = self.p[:, 1, 1, None] + r[None]
+        b = self.p[:, 0, 1, None]
         dx = z[None, :, 0] - self.x[:, None, 0]
         dy = z[None, :, 1] - self.x[:, None, 1]
-        d2 = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
-        inv = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
-        return np.stack([dx, dy], -1), inv, d2
+        return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
 
     def _assign(self, z: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self._cache = None
+        empty = np.zeros(0, np.int64)
         if not len(self.ids) or not len(z):
-            empty = np.zeros(0, np.int64)
             return empty, empty
-        resid, inv, d2 = self._innovation(z, r)
+        d2 = self._distances(z, r)
         gated = d2 <= self.config.gate_chi2
         if not gated.any():
-            empty = np.zeros(0, np.int64)
             return empty, empty
         rows, cols = linear_sum_assignment(np.where(gated, d2, _BIG))
         ok = gated[rows, cols]
-        rows, cols = rows[ok], cols[ok]
-        self._cache = (resid[rows, cols], inv[rows, cols])
-        return rows, cols
+        return rows[ok], cols[ok]
 
     def _correct(self, rows: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
         if not len(rows):
             return
-        resid, inv = self._cache
         p = self.p[rows]
+        a, b, c = p[:, 0, 0] + r, p[:, 0, 1], p[:, 1, 1] + r
+        det = a * c - b * b
+        inv = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[:, None, None]
         gain = p[:, :, :2] @ inv  # [k, 4, 2]
+        resid = z - self.x[rows, :2]
         self.x[rows] += (gain @ resid[:, :, None])[:, :, 0]
         self.p[rows] = p - gain @ p[:, :2, :]
 
@@ -170,11 +170,12 @@ class PersonTracker:
         conf = np.flatnonzero(self.confirmed & keep)
         if len(conf) > 1:
             pos = self.x[conf, :2]
-            d = np.hypot(*(pos[:, None] - pos[None]).transpose(2, 0, 1))
+            d = np.hypot(pos[:, None, 0] - pos[None, :, 0], pos[:, None, 1] - pos[None, :, 1])
             i, j = np.nonzero(np.triu(d < cfg.merge_m, 1))
-            # Of two tracks on one person, the one with fewer hits (the younger) goes.
-            younger = np.where(self.hits[conf[i]] >= self.hits[conf[j]], conf[j], conf[i])
-            keep[younger] = False
+            if len(i):
+                # Of two tracks on one person, the one with fewer hits (the younger) goes.
+                younger = np.where(self.hits[conf[i]] >= self.hits[conf[j]], conf[j], conf[i])
+                keep[younger] = False
         if keep.all():
             return
         for name in ("ids", "x", "p", "hits", "last_seen", "confirmed"):

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sli.drivers.importers import LASER_SCAN_TYPES, scan_from_ros
-from sli.perception.features import centroids, cluster_features
+from sli.perception.features import cluster_features
 from sli.perception.segmentation import Segmenter
 
 LABEL_MATCH_M = 0.15  # an annotated leg and a cluster centroid this close are the same leg
@@ -82,7 +82,7 @@ def label_real(scans: list[AnnotatedScan], segmenter: Segmenter) -> tuple[np.nda
             continue
         if not len(f):
             continue
-        c = centroids(clusters)
+        c = clusters.centroids
         d = np.hypot(*(scan.legs[:, None] - c[None]).transpose(2, 0, 1))
         nearest = d.argmin(1)
         hit = np.unique(nearest[d[np.arange(len(d)), nearest] <= LABEL_MATCH_M])
@@ -126,7 +126,7 @@ def label_simulated(
         f = cluster_features(clusters, scan.angles)
         if not len(f):
             continue
-        c = centroids(clusters)
+        c = clusters.centroids
         if len(legs):
             d = np.hypot(*(c[:, None] - legs[None]).transpose(2, 0, 1)).min(1)
         else:

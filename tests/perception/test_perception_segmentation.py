@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from sli.perception.detector import LegDetector
-from sli.perception.features import centroids
 from sli.perception.pipeline import PeoplePerception
 from sli.perception.segmentation import Segmenter
 from sli.sim.laser import Laser
@@ -26,7 +25,7 @@ def test_two_posts_cut_a_wall_into_five_clusters_on_every_geometry(beams, fov):
     ranges = laser.scan(np.zeros(3), posts, wall, no_return=np.inf)
     clusters = Segmenter()(ranges, laser.angles)
     assert len(clusters) == 5  # wall, post, wall between the shadows, post, wall
-    c = centroids(clusters)
+    c = clusters.centroids
     near = np.hypot(c[:, 0], c[:, 1]) < 2.0
     assert near.tolist() == [False, True, False, True, False]
     # the posts' centroids lie on their visible arcs, in front of their centres
