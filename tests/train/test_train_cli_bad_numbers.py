@@ -36,6 +36,7 @@ def test_init_takes_the_largest_seed(tmp_path, capsys):
         ["legs", "--seed", "-1"],
         ["legs", "--iterations", "0"],
         ["legs", "--output", "/nonexistent/legs.onnx"],
+        ["legs", "--domain", "both"],
     ],
 )
 def test_commands_refuse_a_bad_number_by_name(capsys, args):
