@@ -74,8 +74,8 @@ class LegClassifier:
         self._input = inputs[0].name
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> LegClassifier:
-        path = Path(path) if path is not None else bundled_classifier()
+    def load(cls, path: str | Path) -> LegClassifier:
+        path = Path(path)
         try:
             model = path.read_bytes()
             meta = _session(model).get_modelmeta().custom_metadata_map

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sli.perception.classifier import LegClassifier, LegScorer
+from sli.perception.classifier import LegScorer, load_classifier
 from sli.perception.features import cluster_features
 from sli.perception.segmentation import Segmenter
 
@@ -21,7 +21,7 @@ class Legs:
 
 class LegDetector:
     def __init__(self, classifier: LegScorer | None = None, segmenter: Segmenter | None = None):
-        self.classifier: LegScorer = classifier or LegClassifier.load()
+        self.classifier: LegScorer = classifier or load_classifier("real")
         self.segmenter = segmenter or Segmenter()
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> Legs:

@@ -67,7 +67,8 @@ EXPORT_TOLERANCE = 1e-4  # leg probability, exported model against scikit-learn'
 def add_legs_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "legs",
-        help="train the leg classifier (simulated legs + real annotated scans)",
+        help="train the leg classifier (real annotated scans, and simulated legs for the "
+        "simulator's)",
         description=__doc__.split("\n\n")[2],
     )
     p.add_argument(
@@ -233,10 +234,8 @@ def train_classifier(
         features = np.concatenate([fp, neg, fs]).astype(np.float32)
         real = np.concatenate([lp, np.zeros(len(neg))])
         labels = np.concatenate([real, ls])
-        weights = [_balanced(real, 1.0 - sim_share)]
-        if sim_share:
-            weights.append(_balanced(ls, sim_share))
-        return fit_classifier(features, labels, np.concatenate(weights), seed, iterations)
+        weights = np.concatenate([_balanced(real, 1.0 - sim_share), _balanced(ls, sim_share)])
+        return fit_classifier(features, labels, weights, seed, iterations)
 
     classifier = fit(fn)
     in_sample = threshold_at(classifier.probabilities(fn), len(negatives))
