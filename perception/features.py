@@ -91,11 +91,12 @@ def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
     minor = np.sqrt(np.maximum(half_trace - root, 0.0))
     # Algebraic (Kåsa) circle fit in centroid coordinates.
     det = suu * svv - suv * suv
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uc = 0.5 * (su3 * svv - sv3 * suv) / det
-        vc = 0.5 * (sv3 * suu - su3 * suv) / det
-        radius = np.sqrt(uc * uc + vc * vc + (suu + svv) / n)
-    flat = ~np.isfinite(radius) | (radius > MAX_RADIUS_M)
+    collinear = det == 0.0  # no circle through them: a flat cluster (no errstate: it is slow)
+    safe = np.where(collinear, 1.0, det)
+    uc = 0.5 * (su3 * svv - sv3 * suv) / safe
+    vc = 0.5 * (sv3 * suu - su3 * suv) / safe
+    radius = np.sqrt(uc * uc + vc * vc + (suu + svv) / n)
+    flat = collinear | ~np.isfinite(radius) | (radius > MAX_RADIUS_M)
     radius = np.where(flat, MAX_RADIUS_M, radius)
     uc, vc = np.where(flat, 0.0, uc), np.where(flat, 0.0, vc)
     off = np.hypot(u - uc[labels], v - vc[labels]) - radius[labels]
@@ -117,8 +118,8 @@ def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
     out[:, 6] = bulge
     out[:, 7] = np.minimum(c.gap_before, MAX_GAP_M)
     out[:, 8] = np.minimum(c.gap_after, MAX_GAP_M)
-    out[:, 9] = np.clip(c.rise_before, -MAX_GAP_M, MAX_GAP_M)
-    out[:, 10] = np.clip(c.rise_after, -MAX_GAP_M, MAX_GAP_M)
+    out[:, 9] = np.minimum(np.maximum(c.rise_before, -MAX_GAP_M), MAX_GAP_M)
+    out[:, 10] = np.minimum(np.maximum(c.rise_after, -MAX_GAP_M), MAX_GAP_M)
     out[:, 11] = a_mean
     out[:, 12] = np.sqrt(np.maximum(a_sq - a_mean * a_mean, 0.0))
     out[:, 13] = path / np.maximum(width, 1e-3)
@@ -140,9 +141,8 @@ def _neighbours(cx: np.ndarray, cy: np.ndarray, width: np.ndarray) -> np.ndarray
         return out
     d = np.hypot(cx[:, None] - cx[leg][None], cy[:, None] - cy[leg][None])  # [k, leg]
     d[leg, np.arange(len(leg))] = np.inf  # a cluster is not its own neighbour
-    order = np.argsort(d, axis=1)[:, :2]
-    rows = np.arange(k)[:, None]
-    nearest = np.minimum(d[rows, order], MAX_NEIGHBOUR_M)
+    two = np.partition(d, 1, axis=1)[:, :2] if d.shape[1] > 1 else d  # nearest, second
+    nearest = np.minimum(two, MAX_NEIGHBOUR_M)
     out[:, : nearest.shape[1]] = nearest
-    out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[order[:, 0]]], 0.0)
+    out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[d.argmin(1)]], 0.0)
     return out

@@ -18,7 +18,8 @@ def pair_legs(
     if n < 2:
         return legs.copy(), np.zeros(n, bool)
     d = np.hypot(legs[:, None, 0] - legs[None, :, 0], legs[:, None, 1] - legs[None, :, 1])
-    i, j = np.nonzero(np.triu(d <= max_pair, 1))
+    i, j = np.nonzero(d <= max_pair)
+    i, j = i[i < j], j[i < j]
     order = np.argsort(d[i, j], kind="stable")
     # A handful of candidate pairs per scan: a plain loop over them is the cheapest greedy pass.
     used = [False] * n

@@ -136,9 +136,11 @@ class PersonTracker:
         if not len(rows):
             return
         p = self.p[rows]
-        a, b, c = p[:, 0, 0] + r, p[:, 0, 1], p[:, 1, 1] + r
-        det = a * c - b * b
-        inv = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[:, None, None]
+        inv = np.empty((len(rows), 2, 2))  # of the innovation covariance P[:2, :2] + r I
+        inv[:, 0, 0] = p[:, 1, 1] + r
+        inv[:, 1, 1] = p[:, 0, 0] + r
+        inv[:, 0, 1] = inv[:, 1, 0] = -p[:, 0, 1]
+        inv /= (inv[:, 0, 0] * inv[:, 1, 1] - inv[:, 0, 1] * inv[:, 0, 1])[:, None, None]
         gain = p[:, :, :2] @ inv  # [k, 4, 2]
         resid = z - self.x[rows, :2]
         self.x[rows] += (gain @ resid[:, :, None])[:, :, 0]
@@ -171,7 +173,8 @@ class PersonTracker:
         if len(conf) > 1:
             pos = self.x[conf, :2]
             d = np.hypot(pos[:, None, 0] - pos[None, :, 0], pos[:, None, 1] - pos[None, :, 1])
-            i, j = np.nonzero(np.triu(d < cfg.merge_m, 1))
+            i, j = np.nonzero(d < cfg.merge_m)
+            i, j = i[i < j], j[i < j]
             if len(i):
                 # Of two tracks on one person, the one with fewer hits (the younger) goes.
                 younger = np.where(self.hits[conf[i]] >= self.hits[conf[j]], conf[j], conf[i])
