@@ -51,8 +51,10 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
         "seed": config["seed"],
         "arch": config["arch"],
         "stages_seconds": {k: v["seconds"] for k, v in summary["stages"].items()},
-        "sl_held_out": summary[sl]["test"],
-        "label_balance": summary[sl]["balance"],
+        # None where the SLI came with a start checkpoint (`sli-train all --start`).
+        "sl_held_out": summary[sl].get("test"),
+        "label_balance": summary[sl].get("balance"),
+        "sli_kept_from": summary[sl].get("kept_from"),
         "ppo": summary.get("ppo") if ppo else None,
         "model_card": "MODEL_CARD.md",
     }

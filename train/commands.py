@@ -81,6 +81,13 @@ def _add_all(sub) -> None:
         help="every K-th PPO environment never beeps, so its planner must dodge on its own; "
         "0: the SLI beeps in every environment (default 2)",
     )
+    p.add_argument(
+        "--start",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="continue this checkpoint's planner by the DAgger rounds and keep its SLI, instead "
+        "of behaviour cloning and SL (tools/checkpoint_from_onnx.py makes one of a model)",
+    )
     p.set_defaults(func=_run_all)
 
 
@@ -103,6 +110,14 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
         env = dataclasses.replace(ppo.env, silent_every=args.ppo_silent_every)
         ppo = dataclasses.replace(ppo, env=env)
     config = dataclasses.replace(config, ppo=ppo)
+    if args.start is not None:
+        from sli.models import CheckpointError, load_checkpoint
+
+        try:
+            load_checkpoint(args.start)
+        except CheckpointError as exc:
+            raise _usage(f"--start: {exc}") from None
+        config = dataclasses.replace(config, start=str(args.start.resolve()))
     summary = run_pipeline(args.out, config, command)
     print(json.dumps({k: summary.get(k) for k in ("stages",)}, indent=1))
 

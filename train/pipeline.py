@@ -17,6 +17,10 @@ interrupted run continues where it stopped):
 9. sl_ppo   ckpt/final.pt, sl_ppo_metrics.json   a new SLI trained on them, beside the PPO planner
 10. export_final  model_final.onnx        sli-export of the PPO planner + that SLI
 
+With `start` (`sli-train all --start CHECKPOINT`), the DAgger rounds continue that checkpoint's
+planner instead of behaviour cloning a new one (stage `start` writes it as ckpt/bc.pt), and its
+SLI stays: stage `sl` puts it beside the last DAgger planner, with no `labels` stage.
+
 `summary.json` collects class balance, SL metrics, PPO figures and the time of every stage.
 """
 
@@ -76,6 +80,7 @@ class PipelineConfig:
     dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=4))
     sl: SLConfig = field(default_factory=SLConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    start: str | None = None  # a checkpoint whose planner DAgger continues, keeping its SLI
 
     def __post_init__(self) -> None:
         # Every stage must see episodes of its own: a round whose seeds ran into the PPO or
@@ -155,7 +160,10 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         sli_prob=0.0, beep=config.collect_beep, silent_prob=config.collect_silent_prob
     )
     stage("collect", out / "data/bc0.npz", lambda: _collect(out, 0, config, collect_cfg, None))
-    stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
+    if config.start is None:
+        stage("bc", out / "ckpt/bc.pt", lambda: _bc(out, config, command))
+    else:
+        stage("start", out / "ckpt/bc.pt", lambda: _start(out, Path(config.start), command))
     previous = out / "ckpt/bc.pt"
     for r in range(1, config.dagger_rounds + 1):
         dagger_cfg = dataclasses.replace(collect_cfg, expert_prob=config.dagger_beta)
@@ -166,8 +174,12 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
         )
         previous = out / f"ckpt/dagger{r}.pt"
     imitation = SLStage("labels.npz", "imitation.pt", "sl_metrics.json", LABEL_SEED_BASE)
-    stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, imitation, config))
-    stage("sl", out / "ckpt/imitation.pt", lambda: _sl(out, previous, imitation, config, command))
+    sl_done = out / "ckpt/imitation.pt"
+    if config.start is None:
+        stage("labels", out / "data/labels.npz", lambda: _labels(out, previous, imitation, config))
+        stage("sl", sl_done, lambda: _sl(out, previous, imitation, config, command))
+    else:
+        stage("sl", sl_done, lambda: _keep_sli(out, previous, Path(config.start), command))
     export("export", "imitation")
     stage("ppo", out / "ckpt/ppo.pt", lambda: _ppo(out, config, command))
     export("export_ppo", "ppo")
@@ -209,6 +221,21 @@ def _bc(out: Path, config: PipelineConfig, command: str) -> dict:
         out / "ckpt/bc.pt", planner, interaction, make_provenance(command, config.seed, metrics)
     )
     return {"loss": losses}
+
+
+def _start(out: Path, start: Path, command: str) -> dict:
+    ckpt = load_checkpoint(start)
+    provenance = make_provenance(command, 0, {})
+    save_checkpoint(out / "ckpt/bc.pt", ckpt.planner, ckpt.interaction, provenance)
+    return {"checkpoint": str(start), "sha256": ckpt.sha256}
+
+
+def _keep_sli(out: Path, planner_ckpt: Path, start: Path, command: str) -> dict:
+    """The last DAgger planner beside the start checkpoint's SLI (the rounds carried it)."""
+    ckpt = load_checkpoint(planner_ckpt)
+    provenance = make_provenance(command, 0, {})
+    save_checkpoint(out / "ckpt/imitation.pt", ckpt.planner, ckpt.interaction, provenance)
+    return {"kept_from": str(start), "sha256": load_checkpoint(start).sha256}
 
 
 def _dagger(

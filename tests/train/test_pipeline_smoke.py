@@ -59,8 +59,8 @@ def _same(a: torch.nn.Module, b: torch.nn.Module) -> bool:
     return all(torch.equal(x, y) for x, y in pairs)
 
 
-def _train(out: Path) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "sli.train.cli", "all", "--smoke", "--out", str(out)]
+def _train(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sli.train.cli", "all", "--smoke", "--out", str(out), *extra]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
 
@@ -100,6 +100,37 @@ def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
     with open(out / "ppo_log.csv", newline="") as f:
         wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
     assert doc["stages_seconds"]["ppo"] == round(wall, 1) > 0
+
+
+def test_a_start_checkpoint_is_continued_by_dagger_and_keeps_its_sli(tmp_path):
+    start, out = tmp_path / "start.pt", tmp_path / "run"
+    init = [sys.executable, "-m", "sli.train.cli", "init", "--seed", "3", "-o", str(start)]
+    assert subprocess.run(init, capture_output=True, timeout=300).returncode == 0
+    done = _train(out, "--start", str(start))
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    replaced = {"bc": "start", "labels": None}
+    assert list(summary["stages"]) == [replaced.get(s, s) for s in STAGES if replaced.get(s, s)]
+    assert not (out / "data/labels.npz").exists()
+    first, imitation = load_checkpoint(start), load_checkpoint(out / "ckpt/imitation.pt")
+    assert _same(imitation.interaction, first.interaction)
+    assert not _same(imitation.planner, first.planner)  # the DAgger round trained it
+    assert summary["sl"]["sha256"] == first.sha256
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    assert _ship(str(out), "--stage", "imitation", "--into", str(shipped)).returncode == 0
+    doc = json.loads((shipped / "default.json").read_text())
+    assert doc["sl_held_out"] is None and doc["sli_kept_from"] == str(start.resolve())
+
+
+def test_a_start_that_is_not_a_checkpoint_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    done = _train(tmp_path / "run", "--start", str(bad))
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--start:" in lines[0] and "bad.pt" in lines[0]
+    assert not (tmp_path / "run").exists()
 
 
 def test_shipping_a_missing_model_is_one_line_and_writes_nothing(tmp_path):
