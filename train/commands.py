@@ -23,6 +23,8 @@ from sli.train.processes import MAX_WORKERS
 # torch: an unreachable --ray address is refused before that (a test checks they agree).
 ARCH_CHOICES = ("compact", "paper")
 MAX_PPO_ITERATIONS = 10**6
+MAX_ROUND_EPISODES = 100_000  # per scenario: a round's seeds span at most 100,000 (pipeline.py)
+MAX_DAGGER_ROUNDS = 6  # a seventh round would reach the PPO seeds (pipeline.py checks it)
 MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
 MAX_LABEL_INDEX = 10**9  # beyond any label file's length
@@ -82,6 +84,14 @@ def _add_all(sub) -> None:
         "0: the SLI beeps in every environment (default 2)",
     )
     p.add_argument(
+        "--collect-episodes",
+        type=integer(1, MAX_ROUND_EPISODES),
+        help="expert episodes per scenario for imitation (default 150)",
+    )
+    p.add_argument(
+        "--dagger-rounds", type=integer(0, MAX_DAGGER_ROUNDS), help="DAgger rounds (default 6)"
+    )
+    p.add_argument(
         "--start",
         type=Path,
         metavar="CHECKPOINT",
@@ -110,6 +120,8 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
         env = dataclasses.replace(ppo.env, silent_every=args.ppo_silent_every)
         ppo = dataclasses.replace(ppo, env=env)
     config = dataclasses.replace(config, ppo=ppo)
+    sizes = {"collect_episodes": args.collect_episodes, "dagger_rounds": args.dagger_rounds}
+    config = dataclasses.replace(config, **{k: v for k, v in sizes.items() if v is not None})
     if args.start is not None:
         from sli.models import CheckpointError, load_checkpoint
 

@@ -1,4 +1,4 @@
-"""`sli-train all`'s PPO overrides reach the pipeline's configuration, and only those."""
+"""`sli-train all`'s overrides reach the pipeline's configuration, and only those."""
 
 from __future__ import annotations
 
@@ -23,6 +23,18 @@ def configs(monkeypatch):
 def test_the_defaults_reach_the_pipeline_unchanged(tmp_path, configs):
     assert cli.main(["all", "--out", str(tmp_path / "run")]) == 0
     assert configs[0].ppo == PipelineConfig().ppo
+    assert (configs[0].collect_episodes, configs[0].dagger_rounds, configs[0].start) == (
+        PipelineConfig().collect_episodes,
+        PipelineConfig().dagger_rounds,
+        None,
+    )
+
+
+def test_imitation_sizes_reach_the_config(tmp_path, configs):
+    argv = ["all", "--out", str(tmp_path / "run"), "--collect-episodes", "50"]
+    assert cli.main([*argv, "--dagger-rounds", "3"]) == 0
+    assert (configs[0].collect_episodes, configs[0].dagger_rounds) == (50, 3)
+    assert configs[0].dagger_episodes == PipelineConfig().dagger_episodes
 
 
 def test_silent_every_and_iterations_reach_the_ppo_config(tmp_path, configs):
