@@ -1,7 +1,8 @@
-"""Training throughput: PPO environment steps per second (the simulator and observations
-alone, then whole PPO rollouts with the policy and SLI in the loop, in this process and over
-worker processes), SL and BC samples per second, and the time of an evaluation of the bundled
-model.
+"""Training throughput: the rollout networks (planner, critic, SLI) for one worker's group of
+environments in torch and in onnxruntime, PPO environment steps per second (the simulator and
+observations alone, then whole PPO rollouts with the policy and SLI in the loop, in this process
+and over worker processes), SL and BC samples per second, and the time of an evaluation of the
+bundled model.
 
     .venv/bin/python benchmarks/train.py [--workers 2] [--envs 8] [--steps 256]
         [--arch compact] [--eval-episodes 500] [--no-sl]
@@ -31,6 +32,8 @@ from sli.train.evaluate import evaluate
 from sli.train.imitation import BCConfig, train_bc
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
 from sli.train.ppo import PPOConfig, _rollout
+from sli.train.rollout import INPUTS, RolloutGraph
+from sli.train.rollout_export import RolloutGraphs
 from sli.train.sl import SLConfig, train_sli
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -68,17 +71,52 @@ def simulator_only(config: EnvConfig, n: int, steps: int) -> tuple[float, float]
     return n * steps / wall, 1e3 * cpu / (n * steps)
 
 
-def rollouts(planner, interaction, envs: VecEnv, config: PPOConfig) -> tuple[float, float]:
+def rollouts(graph: RolloutGraph, envs: VecEnv, config: PPOConfig) -> tuple[float, float]:
     """(steps/s, CPU ms per step) of one PPO rollout, after a short one that starts the
-    workers' torch."""
-    critic = TimedCritic.from_planner(planner)
-    _rollout(planner, critic, interaction, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
+    workers' onnxruntime sessions."""
+    _rollout(graph, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
     pids = envs.worker_pids
     start, cpu = time.perf_counter(), cpu_seconds(pids)
-    _rollout(planner, critic, interaction, envs, config)
+    _rollout(graph, envs, config)
     wall, cpu = time.perf_counter() - start, cpu_seconds(pids) - cpu
     steps = config.n_envs * config.n_steps
     return steps / wall, 1e3 * cpu / steps
+
+
+def networks(graphs: RolloutGraphs, batch: int, repeats: int = 300) -> tuple[float, float]:
+    """Median ms of one rollout step's networks for `batch` environments on one thread:
+    (torch inference mode, onnxruntime), on the same random inputs."""
+    rng = np.random.default_rng(0)
+    spec = graphs.step.planner.spec
+    inputs = (
+        rng.random((batch, *spec.sensor_shape[1:]), np.float32),
+        rng.random((batch, *spec.ped_shape[1:]), np.float32),
+        rng.random((batch, spec.goal_dim), np.float32),
+        rng.random(batch, np.float32),
+        rng.standard_normal((batch, 2), np.float32),
+    )
+    session = graphs.current().session()
+    feed = dict(zip(INPUTS, inputs, strict=True))
+    tensors = [torch.from_numpy(a) for a in inputs]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.inference_mode():
+            torch_ms = median_ms(lambda: graphs.step(*tensors), repeats)
+    finally:
+        torch.set_num_threads(threads)
+    return torch_ms, median_ms(lambda: session.run(None, feed), repeats)
+
+
+def median_ms(call, repeats: int) -> float:
+    for _ in range(repeats // 10):
+        call()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times))
 
 
 def line(label: str, figures: tuple[float, float]) -> str:
@@ -97,15 +135,23 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {machine()}, torch threads {torch.get_num_threads()}")
     planner, interaction = build_networks(args.arch, 0)
+    graphs = RolloutGraphs(planner, TimedCritic.from_planner(planner), interaction)
+    graph = graphs.current()
     config = PPOConfig(n_envs=args.envs, n_steps=args.steps)
+    group = -(-args.envs // max(args.workers, 1))
+    torch_ms, ort_ms = networks(graphs, group)
     sim = simulator_only(config.env, args.envs, max(args.steps // 4, 1))
     local_envs = VecEnv(config.env, args.envs, 0)
-    local = rollouts(planner, interaction, local_envs, config)
+    local = rollouts(graph, local_envs, config)
     envs = VecEnv(config.env, args.envs, args.workers)
     try:
-        workers = rollouts(planner, interaction, envs, config)
+        workers = rollouts(graph, envs, config)
     finally:
         envs.close()
+    print(
+        f"rollout networks (planner, critic, SLI) for {group} environments, one thread: torch "
+        f"{torch_ms:.2f} ms, onnxruntime {ort_ms:.2f} ms ({torch_ms / ort_ms:.2f}x)"
+    )
     print(f"PPO env steps, {args.envs} envs, {args.steps} steps, {args.arch} policy:")
     print(line("simulator + observations, this process", sim))
     print(line("rollout with policy and SLI, this process", local))

@@ -36,7 +36,7 @@ def export_fused(
     if dynamic_batch:
         batch = torch.export.Dim("batch")
         dynamic_shapes = tuple({0: batch} for _ in INPUT_NAMES)
-    with _quiet_exporter(), torch.no_grad():
+    with quiet_exporter(), torch.no_grad():
         program = torch.onnx.export(
             policy.eval(),
             example,
@@ -68,7 +68,7 @@ def get_metadata(model: onnx.ModelProto) -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def _quiet_exporter() -> Iterator[None]:
+def quiet_exporter() -> Iterator[None]:
     # The exporter logs optional-dependency notices (torchvision) and deprecation warnings from
     # torch internals; none of it concerns the user of sli-export.
     loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "torch._export")]

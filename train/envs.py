@@ -198,12 +198,20 @@ class EnvGroup:
     def __init__(self, config: EnvConfig, indices: list[int], stride: int, starts: list[int]):
         self.envs = [Env(config, i, stride, s) for i, s in zip(indices, starts, strict=True)]
         self.next_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._session: tuple[str, Any] | None = None  # (graph digest, onnxruntime session)
 
-    def rollout(self, planner: Any, critic: Any, interaction: Any, noise: Any) -> Rollout:
-        # Torch loads only in the processes that roll out (see sli.train.processes).
+    def rollout(self, graph: Any, noise: np.ndarray) -> Rollout:
+        # onnxruntime loads only in the processes that roll out (see sli.train.processes).
         from sli.train.rollout import collect
 
-        return collect(self, planner, critic, interaction, noise)
+        return collect(self, graph, noise)
+
+    def session_for(self, graph: Any) -> Any:
+        """The onnxruntime session of `graph` (a `RolloutGraph`), made again only when the
+        weights changed."""
+        if self._session is None or self._session[0] != graph.digest:
+            self._session = (graph.digest, graph.session())
+        return self._session[1]
 
 
 class VecEnv:
@@ -221,11 +229,12 @@ class VecEnv:
         args = [(config, g, n, [self.starts[i] for i in g]) for g in self.groups]
         self._workers = start_group(workers, EnvGroup, args)
 
-    def rollout(self, planner: Any, critic: Any, interaction: Any, noise: Any) -> Rollout:
-        """`len(noise)` steps of every environment with the planner sampling its actions from
-        `noise` [T, n, 2] (standard normal), `critic` valuing the states and `interaction`
-        deciding the beeps."""
-        calls = [(planner, critic, interaction, noise[:, g[0] : g[-1] + 1]) for g in self.groups]
+    def rollout(self, graph: Any, noise: np.ndarray) -> Rollout:
+        """`len(noise)` steps of every environment, driven by `graph` (a `RolloutGraph`: the
+        planner samples its actions from `noise` [T, n, 2], standard normal, the critic values
+        the states and the SLI decides the beeps)."""
+        noise = np.asarray(noise, np.float32)
+        calls = [(graph, np.ascontiguousarray(noise[:, g[0] : g[-1] + 1])) for g in self.groups]
         rollout = Rollout.join(self._workers.call("rollout", calls))
         self.episodes = list(rollout.episodes)
         return rollout

@@ -36,6 +36,8 @@ from sli.train.curves import write_curves
 from sli.train.envs import EnvConfig, VecEnv
 from sli.train.processes import Workers
 from sli.train.progress import log
+from sli.train.rollout import RolloutGraph
+from sli.train.rollout_export import RolloutGraphs
 
 CSV_FIELDS = (
     "iteration",
@@ -123,11 +125,12 @@ def train_ppo(
         log(f"ppo: resuming at iteration {iteration} ({env_steps} env steps)")
     torch.manual_seed(seed + iteration)
     envs = VecEnv(config.env, config.n_envs, workers, starts)
+    graphs = RolloutGraphs(planner, critic, interaction)
     rows = _read_rows(csv_path, iteration)
     try:
         while iteration < config.iterations:
             start = time.monotonic()
-            batch, finished = _rollout(planner, critic, interaction, envs, config)
+            batch, finished = _rollout(graphs.current(), envs, config)
             rollout_s = time.monotonic() - start
             critic_only = iteration < config.value_warmup
             losses = _update(
@@ -193,11 +196,11 @@ def _mean_field(rows: list[dict], key: str) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def _rollout(planner, critic, interaction, envs: VecEnv, config: PPOConfig):
+def _rollout(graph: RolloutGraph, envs: VecEnv, config: PPOConfig):
     n, T = config.n_envs, config.n_steps
     # One standard normal [n, 2] per step, drawn as Normal.sample() would draw it each step.
-    noise = torch.stack([torch.randn(n, 2) for _ in range(T)])
-    r = envs.rollout(planner, critic, interaction, noise)
+    noise = torch.stack([torch.randn(n, 2) for _ in range(T)]).numpy()
+    r = envs.rollout(graph, noise)
     advantages = np.zeros((T, n), np.float32)
     last = np.zeros(n, np.float32)
     scaled = r.reward * config.reward_scale

@@ -1,10 +1,9 @@
 """One PPO rollout of a group of environments, the planner and the SLI module in the loop.
 
-It runs in the process that holds the environments, one batched inference per step for the
-whole group, in torch inference mode on one thread: at these batch sizes a second thread costs
-more in hand-offs than it saves, and on a busy machine its spinning burns about ten times the
-CPU of the work (measured, benchmarks/train.py).
-Observations are rendered straight into the rollout's arrays, the only copy they get.
+It runs in the process that holds the environments: one onnxruntime call per step for the whole
+group (a `RolloutGraph`, exported by `sli.train.rollout_export`), on one thread; at these batch
+sizes a second thread costs more in hand-offs than it saves. Observations are rendered straight
+into the rollout's arrays, the only copy they get.
 
 Actions are `mean + std · noise` with the noise drawn by the learner: the very numbers that
 `Normal(mean, std).sample()` would give there from the same generator, so the result does not
@@ -13,34 +12,35 @@ depend on how the environments are split over processes.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
-import torch
-from torch.distributions import Normal
+import onnxruntime as ort
 
 from sli.train.envs import EnvGroup, Rollout
 
-
-@contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
+INPUTS = ("sensor_map", "ped_map", "goal", "time_left", "noise")
+OUTPUTS = ("action", "command", "logp", "value", "beep")
 
 
-def collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor) -> Rollout:
-    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal. The
-    values come from `critic` (a `TimedCritic`)."""
-    with _one_thread(), torch.inference_mode():
-        return _collect(group, planner, critic, interaction, noise)
+@dataclass(frozen=True)
+class RolloutGraph:
+    """A serialised rollout graph and a digest of it: what a rollout worker receives, and how it
+    tells whether the session it holds is still the current one."""
+
+    model: bytes
+    digest: str
+
+    def session(self) -> ort.InferenceSession:
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        return ort.InferenceSession(self.model, options, providers=["CPUExecutionProvider"])
 
 
-def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor) -> Rollout:
+def collect(group: EnvGroup, graph: RolloutGraph, noise: np.ndarray) -> Rollout:
+    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal, float32."""
+    session = group.session_for(graph)
     envs = group.envs
     steps = len(noise)
     if group.next_obs is None:
@@ -51,21 +51,10 @@ def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor)
         )
     r = Rollout.empty(steps, group.next_obs)
     r.sensor[0], r.ped[0], r.goal[0] = group.next_obs
-    low, high = planner.action_low, planner.action_high
-    std = planner.log_std.exp()
     for t in range(steps):
-        sensor, ped, goal = (torch.from_numpy(a[t]) for a in (r.sensor, r.ped, r.goal))
         r.time_left[t] = [env.time_left for env in envs]
-        mean = planner.action_mean(sensor, ped, goal)
-        value = critic(sensor, ped, goal, torch.from_numpy(r.time_left[t]))
-        scale = std.expand_as(mean)
-        action = noise[t] * scale + mean  # torch.normal(mean, scale): noise · scale + mean
-        r.logp[t] = Normal(mean, scale, validate_args=False).log_prob(action).sum(-1).numpy()
-        r.value[t] = value.numpy()
-        r.action[t] = action.numpy()
-        executed = torch.max(torch.min(action, high), low)
-        beep = interaction.beep_probability(ped, executed)[:, 0].numpy()
-        commands = executed.numpy()
+        feed = _feed(r.sensor[t], r.ped[t], r.goal[t], r.time_left[t], noise[t])
+        r.action[t], commands, r.logp[t], r.value[t], beep = session.run(None, feed)
         after = (r.sensor[t + 1], r.ped[t + 1], r.goal[t + 1]) if t + 1 < steps else group.next_obs
         for k, env in enumerate(envs):
             reward, info = env.step(float(commands[k, 0]), float(commands[k, 1]), float(beep[k]))
@@ -76,7 +65,12 @@ def _collect(group: EnvGroup, planner, critic, interaction, noise: torch.Tensor)
             obs = env.observe()
             after[0][k], after[1][k], after[2][k] = obs.sensor_map[0], obs.ped_map[0], obs.goal[0]
     r.time_left[steps] = [env.time_left for env in envs]
-    last = (torch.from_numpy(a) for a in (*group.next_obs, r.time_left[steps]))
-    r.value[steps] = critic(*last).numpy()
+    no_noise = np.zeros((len(envs), 2), np.float32)
+    feed = _feed(*group.next_obs, r.time_left[steps], no_noise)
+    (r.value[steps],) = session.run(["value"], feed)
     r.episodes = [e.episode for e in envs]
     return r
+
+
+def _feed(*arrays: np.ndarray) -> dict[str, np.ndarray]:
+    return dict(zip(INPUTS, arrays, strict=True))

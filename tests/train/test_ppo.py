@@ -1,7 +1,7 @@
 """PPO on a trivially easy scenario (no pedestrians, goal 1 m straight ahead, 2.5 s to get
 there) turns a fresh planner that drives too slowly into one that arrives; resuming continues
 from the saved state; rollouts over worker processes match in-process ones and sample the
-actions that `Normal.sample()` would."""
+actions that `Normal.sample()` would; the rollout graph follows the networks' training."""
 
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ from sli.train.critic import TimedCritic
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
 from sli.train.episode import Episode
 from sli.train.ppo import PPOConfig, train_ppo
-from sli.train.rollout import collect
+from sli.train.rollout import INPUTS, OUTPUTS, collect
+from sli.train.rollout_export import RolloutGraphs
 
 EASY = dataclasses.replace(
     SimParams(),
@@ -191,13 +192,12 @@ def test_rollouts_over_workers_match_in_process_rollouts():
     with torch.no_grad():  # let the time left matter
         critic.net.fc2.weight[:, -1].normal_(0.0, 1.0, generator=torch.Generator().manual_seed(5))
     noise = torch.randn(12, 4, 2, generator=torch.Generator().manual_seed(4))
+    graph = RolloutGraphs(planner, critic, interaction).current()
     results = []
     for workers in (0, 2):
         envs = VecEnv(config, 4, workers)
         try:
-            results.append(
-                [envs.rollout(planner, critic, interaction, noise[k : k + 6]) for k in (0, 6)]
-            )
+            results.append([envs.rollout(graph, noise[k : k + 6].numpy()) for k in (0, 6)])
             assert envs.episodes == results[-1][-1].episodes
         finally:
             envs.close()
@@ -223,8 +223,8 @@ def test_rollouts_over_workers_match_in_process_rollouts():
         expected = noise[0] * planner.log_std.exp() + mean
         value = critic(*obs, torch.from_numpy(first.time_left[0]))
         later = critic(*obs, torch.full((4,), 0.5))
-    np.testing.assert_allclose(first.action[0], expected.numpy(), atol=1e-6)
-    np.testing.assert_allclose(first.value[0], value.numpy(), atol=1e-6)
+    np.testing.assert_allclose(first.action[0], expected.numpy(), atol=1e-5)
+    np.testing.assert_allclose(first.value[0], value.numpy(), atol=1e-5)
     assert not np.allclose(first.value[0], own_value.numpy(), atol=1e-3)
     assert not np.allclose(first.value[0], later.numpy(), atol=1e-3)
 
@@ -232,10 +232,49 @@ def test_rollouts_over_workers_match_in_process_rollouts():
 def test_a_group_renders_each_observation_once():
     group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
     planner, interaction = build_networks("compact", 1)
-    critic = TimedCritic.from_planner(planner)
-    first = collect(group, planner, critic, interaction, torch.zeros(3, 2, 2))
+    graph = RolloutGraphs(planner, TimedCritic.from_planner(planner), interaction).current()
+    first = collect(group, graph, np.zeros((3, 2, 2), np.float32))
     kept = tuple(a.copy() for a in group.next_obs)
-    second = collect(group, planner, critic, interaction, torch.zeros(1, 2, 2))
+    second = collect(group, graph, np.zeros((1, 2, 2), np.float32))
     for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
         assert np.array_equal(a, b)
     assert first.reward.shape == (3, 2)
+
+
+def test_the_rollout_graph_follows_the_trained_weights():
+    planner, interaction = build_networks("compact", 1)
+    critic = TimedCritic.from_planner(planner)
+    graphs = RolloutGraphs(planner, critic, interaction)
+    before = graphs.current()
+    with torch.no_grad():  # what an update does: every weight of the planner and critic moves
+        for p in (*planner.parameters(), *critic.parameters()):
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+    after = graphs.current()
+    assert after.digest != before.digest
+    generator = torch.Generator().manual_seed(6)
+    inputs = (
+        (torch.rand(3, 1, 48, 48, generator=generator) < 0.2).float(),
+        torch.rand(3, 3, 48, 48, generator=generator),
+        torch.rand(3, 5, generator=generator),
+        torch.rand(3, generator=generator),
+        torch.randn(3, 2, generator=generator),
+    )
+    feed = dict(zip(INPUTS, (a.numpy() for a in inputs), strict=True))
+    got = after.session().run(None, feed)
+    stale = before.session().run(None, feed)
+    with torch.no_grad():
+        mean = planner.action_mean(*inputs[:3])
+        std = planner.log_std.exp().expand_as(mean)
+        action = inputs[4] * std + mean
+        command = torch.max(torch.min(action, planner.action_high), planner.action_low)
+        expected = (
+            action,
+            command,
+            torch.distributions.Normal(mean, std).log_prob(action).sum(-1),
+            critic(*inputs[:4]),
+            interaction.beep_probability(inputs[1], command)[:, 0],
+        )
+    for name, g, s, e in zip(OUTPUTS, got, stale, expected, strict=True):
+        np.testing.assert_allclose(g, e.numpy(), atol=1e-5, err_msg=name)
+        if name in ("action", "command", "value"):  # what the moved weights compute
+            assert not np.allclose(s, e.numpy(), atol=1e-3), name
