@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sli.options.numbers import SEED_MAX, integer
+from sli.options.numbers import SEED_MAX, integer, real
 from sli.train.arrays import DataError
 from sli.train.processes import MAX_WORKERS
 
@@ -26,6 +26,7 @@ MAX_PPO_ITERATIONS = 10**6
 MAX_ROUND_EPISODES = 100_000  # per scenario: a round's seeds span at most 100,000 (pipeline.py)
 MAX_DAGGER_ROUNDS = 6  # a seventh round would reach the PPO seeds (pipeline.py checks it)
 MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
+MAX_EXPERT_COEF = 1000.0  # the expert term that much above PPO's own is imitation alone
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
 MAX_LABEL_INDEX = 10**9  # beyond any label file's length
 
@@ -84,6 +85,13 @@ def _add_all(sub) -> None:
         "0: the SLI beeps in every environment (default 2)",
     )
     p.add_argument(
+        "--ppo-expert-coef",
+        type=real(0.0, MAX_EXPERT_COEF),
+        metavar="C",
+        help="weight of an imitation term in PPO's actor loss: the planner's squared error "
+        "against the privileged expert's command in the rollout's states (default 0: none)",
+    )
+    p.add_argument(
         "--collect-episodes",
         type=integer(1, MAX_ROUND_EPISODES),
         help="expert episodes per scenario for imitation (default 150)",
@@ -119,6 +127,8 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
     if args.ppo_silent_every is not None:
         env = dataclasses.replace(ppo.env, silent_every=args.ppo_silent_every)
         ppo = dataclasses.replace(ppo, env=env)
+    if args.ppo_expert_coef is not None:
+        ppo = dataclasses.replace(ppo, expert_coef=args.ppo_expert_coef)
     config = dataclasses.replace(config, ppo=ppo)
     sizes = {"collect_episodes": args.collect_episodes, "dagger_rounds": args.dagger_rounds}
     config = dataclasses.replace(config, **{k: v for k, v in sizes.items() if v is not None})

@@ -29,6 +29,7 @@ import numpy as np
 
 from sli.runtime.interaction import SLI_REACH, Interaction
 from sli.runtime.observation import Observation
+from sli.sim.expert import ExpertPlanner
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
 from sli.sim.world import OBS_COLLISION, PED_COLLISION, SUCCESS, TIMEOUT, World
@@ -77,6 +78,7 @@ class Env:
         self.observer = SimObserver()
         silent = config.silent_every > 0 and index % config.silent_every == 0
         self.interaction = Interaction("none") if silent else Interaction("sli", config.sli_reach)
+        self._expert = ExpertPlanner()
         self._reset()
 
     def _reset(self) -> None:
@@ -104,6 +106,11 @@ class Env:
     def observe(self) -> Observation:
         """The observation of the current world (the observer's arrays: copy to keep it)."""
         return self.observer.observe(self.world)
+
+    def expert_command(self) -> tuple[float, float]:
+        """What the privileged expert would command now: the imitation target of PPO's expert
+        term (`PPOConfig.expert_coef`)."""
+        return self._expert.act(self.world)
 
     def step(self, v: float, omega: float, beep_prob: float) -> tuple[float, dict | None]:
         """Reward of the step, and the finished episode's summary if it ended (then reset)."""
@@ -152,6 +159,7 @@ class Rollout:
     ped: np.ndarray
     goal: np.ndarray
     action: np.ndarray
+    expert: np.ndarray  # the expert's command in each state, NaN where not asked for
     logp: np.ndarray
     value: np.ndarray
     time_left: np.ndarray
@@ -173,6 +181,7 @@ class Rollout:
             ped=buffer(steps, *first[1].shape),
             goal=buffer(steps, *first[2].shape),
             action=buffer(steps, n, 2),
+            expert=np.full((steps, n, 2), np.nan, np.float32),
             logp=buffer(steps, n),
             value=buffer(steps + 1, n),
             time_left=buffer(steps + 1, n),
@@ -185,7 +194,10 @@ class Rollout:
         """The rollouts of consecutive groups as one (environments in index order)."""
         if len(parts) == 1:
             return parts[0]
-        names = ("sensor", "ped", "goal", "action", "logp", "value", "time_left", "reward", "done")
+        names = (
+            "sensor", "ped", "goal", "action", "expert", "logp", "value", "time_left", "reward",
+            "done",
+        )  # fmt: skip
         arrays = {k: np.concatenate([getattr(p, k) for p in parts], axis=1) for k in names}
         finished = sorted((f for p in parts for f in p.finished), key=lambda f: f[:2])
         return cls(**arrays, finished=finished, episodes=[e for p in parts for e in p.episodes])
@@ -200,11 +212,11 @@ class EnvGroup:
         self.next_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._session: tuple[str, Any] | None = None  # (graph digest, onnxruntime session)
 
-    def rollout(self, graph: Any, noise: np.ndarray) -> Rollout:
+    def rollout(self, graph: Any, noise: np.ndarray, expert: bool) -> Rollout:
         # onnxruntime loads only in the processes that roll out (see sli.train.processes).
         from sli.train.rollout import collect
 
-        return collect(self, graph, noise)
+        return collect(self, graph, noise, expert)
 
     def session_for(self, graph: Any) -> Any:
         """The onnxruntime session of `graph` (a `RolloutGraph`), made again only when the
@@ -229,12 +241,15 @@ class VecEnv:
         args = [(config, g, n, [self.starts[i] for i in g]) for g in self.groups]
         self._workers = start_group(workers, EnvGroup, args)
 
-    def rollout(self, graph: Any, noise: np.ndarray) -> Rollout:
+    def rollout(self, graph: Any, noise: np.ndarray, expert: bool = False) -> Rollout:
         """`len(noise)` steps of every environment, driven by `graph` (a `RolloutGraph`: the
         planner samples its actions from `noise` [T, n, 2], standard normal, the critic values
-        the states and the SLI decides the beeps)."""
+        the states and the SLI decides the beeps); with `expert`, the expert's command in every
+        state too."""
         noise = np.asarray(noise, np.float32)
-        calls = [(graph, np.ascontiguousarray(noise[:, g[0] : g[-1] + 1])) for g in self.groups]
+        calls = [
+            (graph, np.ascontiguousarray(noise[:, g[0] : g[-1] + 1]), expert) for g in self.groups
+        ]
         rollout = Rollout.join(self._workers.call("rollout", calls))
         self.episodes = list(rollout.episodes)
         return rollout

@@ -60,9 +60,15 @@ def planner_inputs(
 
 
 def bc_loss(planner: PlanningNet, sensor, ped, goal, action) -> Tensor:
+    return imitation_error(planner, planner.action_mean(sensor, ped, goal), action)
+
+
+def imitation_error(planner: PlanningNet, mean: Tensor, target: Tensor) -> Tensor:
+    """Squared error of the planner's `mean` actions against `target` [B, 2], each action in
+    units of its range (so v and ω weigh alike), summed over the two and averaged over the
+    batch."""
     scale = planner.action_high - planner.action_low
-    mean = planner.action_mean(sensor, ped, goal)
-    return (((mean - action) / scale) ** 2).sum(-1).mean()
+    return (((mean - target) / scale) ** 2).sum(-1).mean()
 
 
 def train_bc(

@@ -34,6 +34,7 @@ from sli.models import load_checkpoint, make_provenance, save_checkpoint
 from sli.train.critic import TimedCritic
 from sli.train.curves import write_curves
 from sli.train.envs import EnvConfig, VecEnv
+from sli.train.imitation import imitation_error
 from sli.train.processes import Workers
 from sli.train.progress import log
 from sli.train.rollout import RolloutGraph
@@ -52,6 +53,7 @@ CSV_FIELDS = (
     "policy_loss",
     "value_loss",
     "approx_kl",
+    "expert_loss",
     "env_steps_per_s",
     "wall_s",
 )
@@ -74,6 +76,10 @@ class PPOConfig:
     critic_lr: float = 3e-4
     value_coef: float = 0.5
     entropy_coef: float = 0.0
+    # Weight of the expert term in the actor's loss: the squared error of the planner's mean
+    # action against the privileged expert's command in the same rollout state (in units of
+    # each action's range, as behaviour cloning). 0: plain PPO, and no expert is asked.
+    expert_coef: float = 0.0
     reward_scale: float = 0.01
     value_warmup: int = 10  # iterations that train the critic only
     init_std: tuple[float, float] = (0.05, 0.12)  # exploration std of (v, ω) at the start
@@ -200,7 +206,7 @@ def _rollout(graph: RolloutGraph, envs: VecEnv, config: PPOConfig):
     n, T = config.n_envs, config.n_steps
     # One standard normal [n, 2] per step, drawn as Normal.sample() would draw it each step.
     noise = torch.stack([torch.randn(n, 2) for _ in range(T)]).numpy()
-    r = envs.rollout(graph, noise)
+    r = envs.rollout(graph, noise, expert=config.expert_coef > 0)
     advantages = np.zeros((T, n), np.float32)
     last = np.zeros(n, np.float32)
     scaled = r.reward * config.reward_scale
@@ -216,6 +222,7 @@ def _rollout(graph: RolloutGraph, envs: VecEnv, config: PPOConfig):
         "ped": flat(r.ped),
         "goal": flat(r.goal),
         "action": flat(r.action),
+        "expert": flat(r.expert),
         "logp": flat(r.logp),
         "time_left": flat(r.time_left[:T]),
         "adv": flat(advantages),
@@ -232,7 +239,7 @@ def _update(
     n = len(batch["adv"])
     adv = batch["adv"]
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    stats = {"policy_loss": [], "value_loss": [], "approx_kl": []}
+    stats = {"policy_loss": [], "value_loss": [], "approx_kl": [], "expert_loss": []}
     for _ in range(config.epochs):
         for index in np.array_split(rng.permutation(n), max(1, n // config.minibatch)):
             idx = torch.from_numpy(index)
@@ -243,15 +250,22 @@ def _update(
             (config.value_coef * value_loss).backward()
             torch.nn.utils.clip_grad_norm_(critic.parameters(), 0.5)
             critic_opt.step()
-            logp, entropy = _log_prob(planner, obs, batch["action"][idx])
+            mean = planner.action_mean(*obs)
+            dist = Normal(mean, planner.log_std.exp().expand_as(mean))
+            logp, entropy = dist.log_prob(batch["action"][idx]).sum(-1), dist.entropy().sum(-1)
             ratio = torch.exp(logp - batch["logp"][idx])
             a = adv[idx]
             policy_loss = -torch.min(
                 ratio * a, ratio.clamp(1 - config.clip, 1 + config.clip) * a
             ).mean()
+            actor_loss = policy_loss - config.entropy_coef * entropy.mean()
+            if config.expert_coef > 0:
+                expert_loss = imitation_error(planner, mean, batch["expert"][idx])
+                actor_loss = actor_loss + config.expert_coef * expert_loss
+                stats["expert_loss"].append(expert_loss.item())
             if not critic_only:
                 actor_opt.zero_grad()
-                (policy_loss - config.entropy_coef * entropy.mean()).backward()
+                actor_loss.backward()
                 torch.nn.utils.clip_grad_norm_(planner.parameters(), 0.5)
                 actor_opt.step()
             stats["policy_loss"].append(policy_loss.item())
@@ -259,14 +273,7 @@ def _update(
             stats["approx_kl"].append((batch["logp"][idx] - logp).mean().item())
     planner.eval()
     critic.eval()
-    return {k: float(np.mean(v)) for k, v in stats.items()}
-
-
-def _log_prob(planner, obs, actions):
-    """(log_prob, entropy) of the stored actions under the current policy."""
-    mean = planner.action_mean(*obs)
-    dist = Normal(mean, planner.log_std.exp().expand_as(mean))
-    return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1)
+    return {k: float(np.mean(v)) if v else math.nan for k, v in stats.items()}
 
 
 def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollout_s, start) -> dict:
@@ -289,6 +296,7 @@ def _row(iteration, env_steps, episodes, finished, batch, losses, config, rollou
         "policy_loss": f"{losses['policy_loss']:.5f}",
         "value_loss": f"{losses['value_loss']:.5f}",
         "approx_kl": f"{losses['approx_kl']:.5f}",
+        "expert_loss": f"{losses['expert_loss']:.5f}",
         "env_steps_per_s": f"{config.n_envs * config.n_steps / rollout_s:.1f}",
         "wall_s": f"{time.monotonic() - start:.1f}",
     }

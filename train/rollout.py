@@ -38,8 +38,9 @@ class RolloutGraph:
         return ort.InferenceSession(self.model, options, providers=["CPUExecutionProvider"])
 
 
-def collect(group: EnvGroup, graph: RolloutGraph, noise: np.ndarray) -> Rollout:
-    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal, float32."""
+def collect(group: EnvGroup, graph: RolloutGraph, noise: np.ndarray, expert: bool) -> Rollout:
+    """`len(noise)` steps of `group`; `noise` [T, len(group.envs), 2], standard normal, float32;
+    with `expert`, the expert's command in every state as well."""
     session = group.session_for(graph)
     envs = group.envs
     steps = len(noise)
@@ -53,6 +54,8 @@ def collect(group: EnvGroup, graph: RolloutGraph, noise: np.ndarray) -> Rollout:
     r.sensor[0], r.ped[0], r.goal[0] = group.next_obs
     for t in range(steps):
         r.time_left[t] = [env.time_left for env in envs]
+        if expert:
+            r.expert[t] = [env.expert_command() for env in envs]
         feed = _feed(r.sensor[t], r.ped[t], r.goal[t], r.time_left[t], noise[t])
         r.action[t], commands, r.logp[t], r.value[t], beep = session.run(None, feed)
         after = (r.sensor[t + 1], r.ped[t + 1], r.goal[t + 1]) if t + 1 < steps else group.next_obs

@@ -13,12 +13,14 @@ import pytest
 import torch
 
 from sli.models import build_networks, load_checkpoint, make_provenance, save_checkpoint
+from sli.sim.expert import ExpertPlanner
 from sli.sim.geometry import Obstacles
 from sli.sim.params import SimParams
 from sli.sim.scenarios import custom_world
 from sli.train.critic import TimedCritic
 from sli.train.envs import Env, EnvConfig, EnvGroup, VecEnv
 from sli.train.episode import Episode
+from sli.train.imitation import imitation_error
 from sli.train.ppo import PPOConfig, train_ppo
 from sli.train.rollout import INPUTS, OUTPUTS, collect
 from sli.train.rollout_export import RolloutGraphs
@@ -233,12 +235,13 @@ def test_a_group_renders_each_observation_once():
     group = EnvGroup(EASY_ENV, [0, 1], 2, [0, 0])
     planner, interaction = build_networks("compact", 1)
     graph = RolloutGraphs(planner, TimedCritic.from_planner(planner), interaction).current()
-    first = collect(group, graph, np.zeros((3, 2, 2), np.float32))
+    first = collect(group, graph, np.zeros((3, 2, 2), np.float32), False)
     kept = tuple(a.copy() for a in group.next_obs)
-    second = collect(group, graph, np.zeros((1, 2, 2), np.float32))
+    second = collect(group, graph, np.zeros((1, 2, 2), np.float32), False)
     for a, b in zip(kept, (second.sensor[0], second.ped[0], second.goal[0]), strict=True):
         assert np.array_equal(a, b)
     assert first.reward.shape == (3, 2)
+    assert np.isnan(first.expert).all()  # nobody asked the expert
 
 
 def test_the_rollout_graph_follows_the_trained_weights():
@@ -278,3 +281,47 @@ def test_the_rollout_graph_follows_the_trained_weights():
         np.testing.assert_allclose(g, e.numpy(), atol=1e-5, err_msg=name)
         if name in ("action", "command", "value"):  # what the moved weights compute
             assert not np.allclose(s, e.numpy(), atol=1e-3), name
+
+
+def test_a_rollout_asked_for_it_holds_the_experts_command_in_each_state():
+    config = dataclasses.replace(EASY_ENV, params=dataclasses.replace(EASY, n_pedestrians=3))
+    planner, interaction = build_networks("compact", 1)
+    graph = RolloutGraphs(planner, TimedCritic.from_planner(planner), interaction).current()
+    group = EnvGroup(config, [0], 1, [0])
+    twin = Env(config, 0, 1)  # the same world, driven below by the rollout's own commands
+    r = collect(group, graph, np.zeros((3, 1, 2), np.float32), True)
+    expert = ExpertPlanner()
+    low, high = planner.action_low.numpy(), planner.action_high.numpy()
+    for t in range(3):
+        np.testing.assert_allclose(r.expert[t, 0], expert.act(twin.world), atol=1e-6)
+        twin.step(*np.clip(r.action[t, 0], low, high).tolist(), 0.0)
+
+
+def test_the_expert_term_pulls_ppo_towards_the_expert(tmp_path):
+    env = EASY_ENV
+    planner, interaction = build_networks("compact", 3)
+    init = tmp_path / "init.pt"
+    save_checkpoint(init, planner, interaction, make_provenance("test", 0))
+    # States of fresh episodes, labelled by the expert: what the trained planners are held to.
+    graph = RolloutGraphs(planner, TimedCritic.from_planner(planner), interaction).current()
+    probe = VecEnv(dataclasses.replace(env, seed_base=7_000), 2, 0)
+    states = probe.rollout(graph, np.zeros((60, 2, 2), np.float32), expert=True)
+    obs = [torch.from_numpy(a.reshape(120, *a.shape[2:])) for a in (states.sensor, states.ped)]
+    goal, expert = (torch.from_numpy(a.reshape(120, -1)) for a in (states.goal, states.expert))
+    errors = {}
+    for coef in (0.0, 50.0):
+        out = tmp_path / f"coef{coef:g}"
+        (out / "ckpt").mkdir(parents=True)
+        config = PPOConfig(
+            iterations=4, n_envs=2, n_steps=40, epochs=4, minibatch=10, actor_lr=1e-2,
+            value_warmup=0, expert_coef=coef, env=env,
+        )  # fmt: skip
+        torch.manual_seed(0)
+        train_ppo(init, out, config, seed=0, workers=0, command="test")
+        trained = load_checkpoint(out / "ckpt/ppo.pt").planner
+        with torch.no_grad():
+            errors[coef] = imitation_error(trained, trained.action_mean(*obs, goal), expert).item()
+        with open(out / "ppo_log.csv") as f:
+            logged = [r["expert_loss"] for r in csv.DictReader(f)]
+        assert all((x == "nan") == (coef == 0) for x in logged)
+    assert errors[50.0] < 0.5 * errors[0.0]

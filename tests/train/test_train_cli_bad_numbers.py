@@ -31,6 +31,8 @@ def test_init_takes_the_largest_seed(tmp_path, capsys):
         ["all", "--out", "run", "--workers", "100000"],
         ["all", "--out", "run", "--ppo-iterations", "-1"],
         ["all", "--out", "run", "--ppo-silent-every", "-1"],
+        ["all", "--out", "run", "--ppo-expert-coef", "-0.5"],
+        ["all", "--out", "run", "--ppo-expert-coef", "nan"],
         ["all", "--out", "run", "--dagger-rounds", "7"],
         ["all", "--out", "run", "--collect-episodes", "0"],
         ["label", "render", "labels.npz", "--out", "review", "--count", "0"],

@@ -37,9 +37,9 @@ def test_imitation_sizes_reach_the_config(tmp_path, configs):
     assert configs[0].dagger_episodes == PipelineConfig().dagger_episodes
 
 
-def test_silent_every_and_iterations_reach_the_ppo_config(tmp_path, configs):
+def test_silent_every_expert_coef_and_iterations_reach_the_ppo_config(tmp_path, configs):
     argv = ["all", "--out", str(tmp_path / "run"), "--ppo-iterations", "7"]
-    assert cli.main([*argv, "--ppo-silent-every", "0"]) == 0
+    assert cli.main([*argv, "--ppo-silent-every", "0", "--ppo-expert-coef", "2.5"]) == 0
     ppo = configs[0].ppo
-    assert (ppo.iterations, ppo.env.silent_every) == (7, 0)
+    assert (ppo.iterations, ppo.env.silent_every, ppo.expert_coef) == (7, 0, 2.5)
     assert ppo.env.scenarios == PipelineConfig().ppo.env.scenarios
