@@ -1,8 +1,8 @@
 """Training throughput: the rollout networks (planner, critic, SLI) for one worker's group of
 environments in torch and in onnxruntime, PPO environment steps per second (the simulator and
 observations alone, then whole PPO rollouts with the policy and SLI in the loop, in this process
-and over worker processes), SL and BC samples per second, and the time of an evaluation of the
-bundled model.
+and over worker processes), PPO's update, SL and BC samples per second, and the time of an
+evaluation of the bundled model.
 
     .venv/bin/python benchmarks/train.py [--workers 2] [--envs 8] [--steps 256]
         [--arch compact] [--eval-episodes 500] [--no-sl]
@@ -31,7 +31,7 @@ from sli.train.envs import Env, EnvConfig, VecEnv
 from sli.train.evaluate import evaluate
 from sli.train.imitation import BCConfig, train_bc
 from sli.train.model_planner import DEFAULT_MODEL, ModelPlannerFactory
-from sli.train.ppo import PPOConfig, _rollout
+from sli.train.ppo import PPOConfig, _rollout, _update
 from sli.train.rollout import INPUTS, RolloutGraph
 from sli.train.rollout_export import RolloutGraphs
 from sli.train.sl import SLConfig, train_sli
@@ -71,16 +71,28 @@ def simulator_only(config: EnvConfig, n: int, steps: int) -> tuple[float, float]
     return n * steps / wall, 1e3 * cpu / (n * steps)
 
 
-def rollouts(graph: RolloutGraph, envs: VecEnv, config: PPOConfig) -> tuple[float, float]:
+def rollouts(graph: RolloutGraph, envs: VecEnv, config: PPOConfig):
     """(steps/s, CPU ms per step) of one PPO rollout, after a short one that starts the
-    workers' onnxruntime sessions."""
+    workers' onnxruntime sessions, and the rollout's training batch."""
     _rollout(graph, envs, PPOConfig(n_envs=config.n_envs, n_steps=2))
     pids = envs.worker_pids
     start, cpu = time.perf_counter(), cpu_seconds(pids)
-    _rollout(graph, envs, config)
+    batch, _ = _rollout(graph, envs, config)
     wall, cpu = time.perf_counter() - start, cpu_seconds(pids) - cpu
     steps = config.n_envs * config.n_steps
-    return steps / wall, 1e3 * cpu / steps
+    return (steps / wall, 1e3 * cpu / steps), batch
+
+
+def update(graphs: RolloutGraphs, batch: dict, config: PPOConfig) -> float:
+    """Samples per second of PPO's update (actor and critic, `config.epochs` epochs) on
+    `batch`, with torch's default threads."""
+    step = graphs.step
+    actor = torch.optim.Adam(step.planner.parameters(), lr=config.actor_lr)
+    critic = torch.optim.Adam(step.critic.parameters(), lr=config.critic_lr)
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    _update(step.planner, step.critic, actor, critic, batch, config, rng, critic_only=False)
+    return len(batch["adv"]) * config.epochs / (time.perf_counter() - start)
 
 
 def networks(graphs: RolloutGraphs, batch: int, repeats: int = 300) -> tuple[float, float]:
@@ -142,12 +154,13 @@ def main() -> None:
     torch_ms, ort_ms = networks(graphs, group)
     sim = simulator_only(config.env, args.envs, max(args.steps // 4, 1))
     local_envs = VecEnv(config.env, args.envs, 0)
-    local = rollouts(graph, local_envs, config)
+    local, batch = rollouts(graph, local_envs, config)
     envs = VecEnv(config.env, args.envs, args.workers)
     try:
-        workers = rollouts(graph, envs, config)
+        workers, _ = rollouts(graph, envs, config)
     finally:
         envs.close()
+    update_rate = update(graphs, batch, config)
     print(
         f"rollout networks (planner, critic, SLI) for {group} environments, one thread: torch "
         f"{torch_ms:.2f} ms, onnxruntime {ort_ms:.2f} ms ({torch_ms / ort_ms:.2f}x)"
@@ -159,6 +172,10 @@ def main() -> None:
     print(
         f"  ratios: {args.workers} workers / this process {workers[0] / local[0]:.2f}; CPU per "
         f"step, rollout in this process / simulator alone {local[1] / sim[1]:.2f}"
+    )
+    print(
+        f"PPO update, {len(batch['adv'])} samples x {config.epochs} epochs, "
+        f"{torch.get_num_threads()} torch threads: {update_rate:.0f} samples/s"
     )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 

@@ -27,15 +27,16 @@ def export_fused(
 ) -> onnx.ModelProto:
     """The fused policy as an ONNX model: inputs/outputs named as spec v1, batch fixed at 1
     unless `dynamic_batch` (then dimension 0 is the symbolic `batch`)."""
-    example = (
-        torch.zeros(spec.sensor_shape),
-        torch.zeros(spec.ped_shape),
-        torch.zeros(spec.goal_shape),
+    # A symbolic batch needs an example batch above 1, which the tracer would specialise.
+    batch = 2 if dynamic_batch else 1
+    example = tuple(
+        torch.zeros(batch, *shape[1:])
+        for shape in (spec.sensor_shape, spec.ped_shape, spec.goal_shape)
     )
     dynamic_shapes = None
     if dynamic_batch:
-        batch = torch.export.Dim("batch")
-        dynamic_shapes = tuple({0: batch} for _ in INPUT_NAMES)
+        dim = torch.export.Dim("batch")
+        dynamic_shapes = tuple({0: dim} for _ in INPUT_NAMES)
     with quiet_exporter(), torch.no_grad():
         program = torch.onnx.export(
             policy.eval(),
