@@ -89,7 +89,8 @@ def _add_all(sub) -> None:
         type=real(0.0, MAX_EXPERT_COEF),
         metavar="C",
         help="weight of an imitation term in PPO's actor loss: the planner's squared error "
-        "against the privileged expert's command in the rollout's states (default 0: none)",
+        "against the privileged expert's command in the rollout's states (default 2; 0: "
+        "plain PPO)",
     )
     p.add_argument(
         "--collect-episodes",

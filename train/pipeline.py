@@ -12,6 +12,7 @@ interrupted run continues where it stopped):
 5. sl       ckpt/imitation.pt, sl_metrics.json   SLI supervised training, held-out metrics
 6. export   model_imitation.onnx          sli-export of planner + SLI
 7. ppo      ckpt/ppo.pt, ppo_log.csv, curves.png, model_ppo.onnx  PPO with SLI in the loop
+                                          and the expert term (`PIPELINE_EXPERT_COEF`)
 8. relabel  data/labels_ppo.npz           SLI situations again, from episodes driven by the PPO
                                           planner, labelled under its commands
 9. sl_ppo   ckpt/final.pt, sl_ppo_metrics.json   a new SLI trained on them, beside the PPO planner
@@ -58,6 +59,9 @@ LABEL_SEED_BASE = TRAIN_SEED_BASE + 900_000
 RELABEL_SEED_BASE = LABEL_SEED_BASE + 50_000
 
 
+PIPELINE_EXPERT_COEF = 2.0
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     arch: str = "compact"
@@ -79,7 +83,9 @@ class PipelineConfig:
     bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=12))
     dagger_bc: BCConfig = field(default_factory=lambda: BCConfig(epochs=4))
     sl: SLConfig = field(default_factory=SLConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
+    # PPO holds the planner near the expert on its own states: the only PPO recipe measured
+    # not to lose SLI success (MODEL_CARD.md, "PPO with an expert term").
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(expert_coef=PIPELINE_EXPERT_COEF))
     start: str | None = None  # a checkpoint whose planner DAgger continues, keeping its SLI
 
     def __post_init__(self) -> None:
@@ -115,7 +121,7 @@ class PipelineConfig:
             bc=BCConfig(epochs=1),
             dagger_bc=BCConfig(epochs=1),
             sl=SLConfig(epochs=3),
-            ppo=PPOConfig.smoke(),
+            ppo=dataclasses.replace(PPOConfig.smoke(), expert_coef=PIPELINE_EXPERT_COEF),
         )
 
 
