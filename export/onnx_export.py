@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 
 import onnx
 import torch
@@ -33,19 +33,35 @@ def export_fused(
         torch.zeros(batch, *shape[1:])
         for shape in (spec.sensor_shape, spec.ped_shape, spec.goal_shape)
     )
+    return export_graph(policy, example, INPUT_NAMES, OUTPUT_NAMES, dynamic_batch)
+
+
+def export_graph(
+    module: torch.nn.Module,
+    example: tuple[torch.Tensor, ...],
+    input_names: Sequence[str],
+    output_names: Sequence[str],
+    dynamic_batch: bool,
+    optimize: bool = True,
+) -> onnx.ModelProto:
+    """`module` (in eval mode) traced on `example` by the dynamo exporter at OPSET, quietly;
+    dimension 0 of every input is the symbolic `batch` if `dynamic_batch` (the example's batch
+    must then be above 1). `optimize=False` keeps the exporter's graph optimiser off, so every
+    weight stays an initializer named as its torch parameter."""
     dynamic_shapes = None
     if dynamic_batch:
         dim = torch.export.Dim("batch")
-        dynamic_shapes = tuple({0: dim} for _ in INPUT_NAMES)
+        dynamic_shapes = tuple({0: dim} for _ in input_names)
     with quiet_exporter(), torch.no_grad():
         program = torch.onnx.export(
-            policy.eval(),
+            module.eval(),
             example,
-            input_names=list(INPUT_NAMES),
-            output_names=list(OUTPUT_NAMES),
+            input_names=list(input_names),
+            output_names=list(output_names),
             opset_version=OPSET,
             dynamo=True,
             dynamic_shapes=dynamic_shapes,
+            optimize=optimize,
             verbose=False,
         )
     return program.model_proto

@@ -21,7 +21,7 @@ import torch
 from onnx import numpy_helper
 from torch import Tensor, nn
 
-from sli.export.onnx_export import OPSET, quiet_exporter
+from sli.export.onnx_export import export_graph
 from sli.train.rollout import INPUTS, OUTPUTS, RolloutGraph
 
 _HALF_LOG_TWO_PI = 0.5 * math.log(2.0 * math.pi)
@@ -87,17 +87,4 @@ def _export(step: RolloutStep) -> onnx.ModelProto:
         torch.zeros(batch),
         torch.zeros(batch, 2),
     )
-    dim = torch.export.Dim("batch")
-    with quiet_exporter(), torch.no_grad():
-        program = torch.onnx.export(
-            step.eval(),
-            example,
-            input_names=list(INPUTS),
-            output_names=list(OUTPUTS),
-            opset_version=OPSET,
-            dynamo=True,
-            dynamic_shapes=tuple({0: dim} for _ in INPUTS),
-            optimize=False,
-            verbose=False,
-        )
-    return program.model_proto
+    return export_graph(step, example, INPUTS, OUTPUTS, dynamic_batch=True, optimize=False)
