@@ -50,6 +50,7 @@ FIRST_PARTY: dict[str, set[str]] = {
         "runtime.policy",
         "runtime.interaction",
         "runtime.arbiter",
+        "export.onnx_export",  # PPO's rollout graph
     },
 }
 THIRD_PARTY: dict[str, set[str]] = {
@@ -61,7 +62,17 @@ THIRD_PARTY: dict[str, set[str]] = {
     "perception": {"numpy", "scipy", "onnxruntime", "rosbags"},
     "models": {"numpy", "torch"},
     "export": {"numpy", "torch", "onnx", "onnxruntime", "onnxscript"},
-    "train": {"numpy", "cv2", "torch", "ray", "rosbags", "onnx", "sklearn", "skl2onnx"},
+    "train": {
+        "numpy",
+        "cv2",
+        "torch",
+        "ray",
+        "rosbags",
+        "onnx",
+        "onnxruntime",
+        "sklearn",
+        "skl2onnx",
+    },
 }
 # Libraries of an optional extra: only these modules may import them.
 CONFINED: dict[str, set[str]] = {
