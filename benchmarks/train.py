@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from timing import wall_and_cpu_us
 
 from sli.models import build_networks
 from sli.sim.params import SimParams
@@ -114,21 +115,11 @@ def networks(graphs: RolloutGraphs, batch: int, repeats: int = 300) -> tuple[flo
     torch.set_num_threads(1)
     try:
         with torch.inference_mode():
-            torch_ms = median_ms(lambda: graphs.step(*tensors), repeats)
+            torch_us, _ = wall_and_cpu_us(lambda: graphs.step(*tensors), repeats, repeats // 10)
     finally:
         torch.set_num_threads(threads)
-    return torch_ms, median_ms(lambda: session.run(None, feed), repeats)
-
-
-def median_ms(call, repeats: int) -> float:
-    for _ in range(repeats // 10):
-        call()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
+    ort_us, _ = wall_and_cpu_us(lambda: session.run(None, feed), repeats, repeats // 10)
+    return float(np.median(torch_us)) / 1e3, float(np.median(ort_us)) / 1e3
 
 
 def line(label: str, figures: tuple[float, float]) -> str:

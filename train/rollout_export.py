@@ -43,9 +43,9 @@ class RolloutStep(nn.Module):
         planner = self.planner
         mean = planner.action_mean(sensor, ped, goal)
         log_std = planner.log_std.expand_as(mean)
-        action = noise * log_std.exp() + mean
-        logp = (-((action - mean) ** 2) / (2.0 * (log_std.exp() ** 2)) - log_std).sum(-1)
-        logp = logp - 2.0 * _HALF_LOG_TWO_PI
+        std = log_std.exp()
+        action = noise * std + mean
+        logp = (-((action - mean) ** 2) / (2.0 * std * std) - log_std - _HALF_LOG_TWO_PI).sum(-1)
         command = torch.max(torch.min(action, planner.action_high), planner.action_low)
         value = self.critic(sensor, ped, goal, time_left)
         beep = self.interaction.beep_probability(ped, command)[:, 0]
