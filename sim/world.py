@@ -131,6 +131,8 @@ class World:
             else None
         )
         self._time_limit = params.max_steps * params.fine_per_control
+        # Where pedestrians not in the scene stand for ORCA: far apart, out of every neighbourhood.
+        self._far_away = np.column_stack([1e6 + 100.0 * np.arange(n), np.zeros(n)])
 
         self.t = 0
         self.robot = np.array([*setup.robot_pose, 0.0, 0.0], dtype=np.float64)
@@ -225,13 +227,13 @@ class World:
             robot_xy = self.robot[:2]
             yaw, v = self.robot[2], self.robot[3]
             robot_vel = np.array([v * math.cos(yaw), v * math.sin(yaw)])
+            everyone = bool(self.ped_active.all())
             act = self.ped_active[:, None]
-            # Pedestrians not in the scene stand far apart, out of everyone's ORCA neighbourhood.
-            pos = np.where(act, self.ped_pos, self._far_away)
+            pos = self.ped_pos if everyone else np.where(act, self.ped_pos, self._far_away)
             vel = self._solver.velocities(pos, self.ped_vel, pref, robot_xy, robot_vel)
             if self.beeping:
                 vel += ervo_push(self.ped_pos, robot_xy, p.beep_radius, p.beep_push)
-            self.ped_vel = np.where(act, vel, 0.0)
+            self.ped_vel = vel if everyone else np.where(act, vel, 0.0)
         speed = norm(self.ped_vel[:, 0], self.ped_vel[:, 1])
         walking = speed > 0.05
         self.ped_heading = np.where(
@@ -273,11 +275,6 @@ class World:
         pref = (ahead - recorded) / p.ped_period + (recorded - self.ped_pos) / p.replay_return_time
         return np.where(course, pref, 0.0)
 
-    @property
-    def _far_away(self) -> np.ndarray:
-        n = len(self.ped_ids)
-        return np.column_stack([1e6 + 100.0 * np.arange(n), np.zeros(n)])
-
     def _update_goals(self) -> None:
         d = self.ped_goal - self.ped_pos
         arrived = self.ped_moving & (norm(d[:, 0], d[:, 1]) < self.params.ped_goal_tolerance)
@@ -302,14 +299,19 @@ class World:
         n_active = 0
         if len(self.ped_ids):
             act = self.ped_active
-            n_active = int(act.sum())
-            path = self.ped_base[act][None] + self.ped_vel[act][None] * elapsed[:, None, None]
+            n_active = int(np.count_nonzero(act))
+            everyone = n_active == len(act)
+            base, vel = self.ped_base, self.ped_vel
+            if not everyone:
+                base, vel = base[act], vel[act]
+            path = base[None] + vel[None] * elapsed[:, None, None]
             if n_active:
                 dist = norm(path[..., 0] - traj[:, 0, None], path[..., 1] - traj[:, 1, None])
                 ped_d = dist.min(axis=1)
                 self.ped_pos[act] = path[-1]
             speed = norm(self.ped_vel[:, 0], self.ped_vel[:, 1])
-            self.ped_walked = np.where(act, self.walked_base + speed * elapsed[-1], self.ped_walked)
+            walked = self.walked_base + speed * elapsed[-1]
+            self.ped_walked = walked if everyone else np.where(act, walked, self.ped_walked)
         obs_clear = self.obstacles.clearance(traj[:, :2])
         goal_d = norm(traj[:, 0] - self.goal[0], traj[:, 1] - self.goal[1])
         hit_ped = ped_d < p.robot_radius + p.ped_radius
@@ -421,18 +423,24 @@ class World:
 
     def world_to_odom(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points and vectors from the world frame into the (drifting) odometry frame."""
-        dyaw = self.odom[2] - self.robot[2]
-        if dyaw == 0.0 and np.array_equal(self.odom[:2], self.robot[:2]):
+        if self._odom_is_world():
             return pos, vel
+        dyaw = self.odom[2] - self.robot[2]
         c, s = math.cos(dyaw), math.sin(dyaw)
         rot = np.array([[c, -s], [s, c]])
         return (pos - self.robot[:2]) @ rot.T + self.odom[:2], vel @ rot.T
+
+    def _odom_is_world(self) -> bool:
+        """Whether the odometry frame is still the world frame (no drift, or none yet)."""
+        (ox, oy, oyaw), (x, y, yaw) = self.odom.tolist(), self.robot[:3].tolist()
+        return oyaw - yaw == 0.0 and ox == x and oy == y
 
     @property
     def goal_in_odom(self) -> np.ndarray:
         """The goal (x, y, yaw) in the odometry frame (the world frame until odometry drifts)."""
         xy, _ = self.world_to_odom(self.goal[None, :2], np.zeros((1, 2)))
-        return np.array([*xy[0], wrap_angle(self.goal[2] + self.odom[2] - self.robot[2])])
+        yaw = wrap_angle(self.goal[2] + self.odom[2] - self.robot[2])
+        return np.array([xy[0, 0], xy[0, 1], yaw])
 
     # ----- snapshots -----
 
