@@ -32,22 +32,27 @@ def integrate(
     """Advance `state` [x, y, yaw, v, ω] in place by `steps` fine steps under `command`;
     return the visited states [steps, 5] (after each step)."""
     dt = params.fine_step
-    x, y, yaw, v, w = (float(s) for s in state)
+    accel_v, decel_v = params.accel_v, params.decel_v
+    accel_w, decel_w = params.accel_w, params.decel_w
+    x, y, yaw, v, w = state.tolist()
     cv, cw = command
-    out = np.empty((steps, 5))
-    for k in range(steps):
-        v = ramp(v, cv, params.accel_v, params.decel_v, dt)
-        w = ramp(w, cw, params.accel_w, params.decel_w, dt)
+    # The heading's sine and cosine carry over from one step's end to the next step's start.
+    sin_yaw, cos_yaw = math.sin(yaw), math.cos(yaw)
+    out = []
+    for _ in range(steps):
+        v = ramp(v, cv, accel_v, decel_v, dt)
+        w = ramp(w, cw, accel_w, decel_w, dt)
         if abs(w) < 1e-9:
-            x += v * math.cos(yaw) * dt
-            y += v * math.sin(yaw) * dt
+            x += v * cos_yaw * dt
+            y += v * sin_yaw * dt
         else:
-            yaw_next = yaw + w * dt
-            x += v / w * (math.sin(yaw_next) - math.sin(yaw))
-            y -= v / w * (math.cos(yaw_next) - math.cos(yaw))
-            yaw = yaw_next
-        out[k] = (x, y, yaw, v, w)
+            yaw += w * dt
+            sin_next, cos_next = math.sin(yaw), math.cos(yaw)
+            x += v / w * (sin_next - sin_yaw)
+            y -= v / w * (cos_next - cos_yaw)
+            sin_yaw, cos_yaw = sin_next, cos_next
+        out.append((x, y, yaw, v, w))
     if steps:
         state[:] = out[-1]
     state[2] = wrap_angle(state[2])
-    return out
+    return np.array(out, dtype=np.float64).reshape(steps, 5)
