@@ -9,6 +9,8 @@ velocities.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sli.sim.geometry import norm
@@ -36,14 +38,16 @@ class History:
     def at(self, t: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """(stamp, positions, velocities, present) at time t, or at the oldest record if t is
         before it (then stamp is that record's time)."""
-        valid = np.isfinite(self.times)
-        before = valid & (self.times <= t)
-        if before.any():
-            k = int(np.argmax(np.where(before, self.times, -np.inf)))
+        # A handful of records: plain floats beat numpy's per-call overhead.
+        times = self.times.tolist()
+        valid = [k for k, time in enumerate(times) if math.isfinite(time)]
+        before = [k for k in valid if times[k] <= t]
+        if before:
+            k = max(before, key=times.__getitem__)  # the first of equals, as np.argmax
             stamp = t
         else:
-            k = int(np.argmin(np.where(valid, self.times, np.inf)))
-            stamp = float(self.times[k])
+            k = min(valid, key=times.__getitem__) if valid else 0
+            stamp = times[k]
         pos = self.pos[k] + self.vel[k] * (stamp - self.times[k])
         return stamp, pos, self.vel[k].copy(), self.present[k].copy()
 
@@ -66,7 +70,7 @@ def observe(
     """One tracker report at time `now`: (stamp, ids [n], positions [n, 2], velocities [n, 2])
     in the world frame."""
     stamp, pos, vel, keep = history.at(now - params.track_latency)
-    if np.isfinite(params.track_range):
+    if math.isfinite(params.track_range):
         d = pos - robot_xy
         keep &= norm(d[:, 0], d[:, 1]) <= params.track_range
     if params.track_dropout > 0.0:
