@@ -78,11 +78,12 @@ class OrcaSolver:
         """New ORCA velocities [n, 2] for pedestrians at `pos` moving at `vel` who would like to
         move at `pref`; the robot (if visible) is an agent that keeps its current velocity."""
         sim = self._sim
-        pos_l, vel_l, pref_l = pos.tolist(), vel.tolist(), pref.tolist()
-        for i in range(self.n_peds):
-            sim.set_agent_position(i, pos_l[i])
-            sim.set_agent_velocity(i, vel_l[i])
-            sim.set_agent_pref_velocity(i, pref_l[i])
+        set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
+        set_pref = sim.set_agent_pref_velocity
+        for i, (p, v, pv) in enumerate(zip(pos.tolist(), vel.tolist(), pref.tolist(), strict=True)):
+            set_position(i, p)
+            set_velocity(i, v)
+            set_pref(i, pv)
         if self.robot_visible:
             r = self.n_peds
             robot_v = robot_vel.tolist()
@@ -90,7 +91,8 @@ class OrcaSolver:
             sim.set_agent_velocity(r, robot_v)
             sim.set_agent_pref_velocity(r, robot_v)
         sim.do_step()
-        return np.array([sim.get_agent_velocity(i).to_tuple() for i in range(self.n_peds)])
+        get_velocity = sim.get_agent_velocity
+        return np.array([get_velocity(i).to_tuple() for i in range(self.n_peds)])
 
 
 def preferred_velocities(

@@ -43,6 +43,7 @@ _PRIORITY = {PED_COLLISION: 0, OBS_COLLISION: 1, SUCCESS: 2}
 # Kobuki bumper bits by the bearing of the contact in the robot frame (front half only).
 BUMPER_RIGHT, BUMPER_CENTRE, BUMPER_LEFT = 1, 2, 4
 _BUMPER_SIDE = math.radians(30.0)
+_LEG_SIDES = np.array([[1.0], [-1.0]])  # left, right of the walking direction
 
 # (pedestrian index, its position, its current goal, generator) -> next goal, or None to stop.
 ArrivalPolicy = Callable[[int, np.ndarray, np.ndarray, np.random.Generator], np.ndarray | None]
@@ -388,14 +389,14 @@ class World:
             return np.column_stack([pos, np.full(len(pos), p.ped_radius)])
         fx, fy = np.cos(heading), np.sin(heading)
         swing = p.leg_swing * np.sin(2.0 * np.pi * self.ped_walked[act] / p.leg_stride)
-        half = p.leg_spacing / 2.0
-        legs = []
-        for side in (1.0, -1.0):
-            along = side * swing
-            lx = pos[:, 0] + along * fx - side * half * fy
-            ly = pos[:, 1] + along * fy + side * half * fx
-            legs.append(np.column_stack([lx, ly, np.full(len(pos), p.leg_radius)]))
-        return np.concatenate(legs)
+        # Both sides at once: the left legs (side +1), then the right legs (side −1).
+        along = _LEG_SIDES * swing
+        across = _LEG_SIDES * (p.leg_spacing / 2.0)
+        legs = np.empty((2, len(pos), 3))
+        legs[..., 0] = pos[:, 0] + along * fx - across * fy
+        legs[..., 1] = pos[:, 1] + along * fy + across * fx
+        legs[..., 2] = p.leg_radius
+        return legs.reshape(-1, 3)
 
     def scan(self, no_return: float = np.nan, rng: np.random.Generator | None = None) -> np.ndarray:
         """Laser ranges float32 [laser_beams] from the robot's pose now (`no_return` where a
