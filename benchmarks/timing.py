@@ -23,3 +23,36 @@ def wall_and_cpu_us(
         cpu[i] = (time.thread_time_ns() - start_cpu) / 1e3
         wall[i] = (time.perf_counter_ns() - start) / 1e3
     return wall, cpu
+
+
+class MethodCpuTimer:
+    """On-CPU time spent in chosen methods, by label, while the timer is entered: each
+    (class, method name) is wrapped at class level, so objects made inside (a new episode's
+    world) are timed too. Nested timed calls count in both labels."""
+
+    def __init__(self, methods: dict[str, tuple[type, str]]):
+        self.methods = methods
+        self.ns = dict.fromkeys(methods, 0)
+        self._saved: list[tuple[type, str, object]] = []
+
+    def __enter__(self) -> MethodCpuTimer:
+        for label, (cls, name) in self.methods.items():
+            original = cls.__dict__[name]
+            self._saved.append((cls, name, original))
+            setattr(cls, name, self._timed(label, original))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for cls, name, original in reversed(self._saved):
+            setattr(cls, name, original)
+        self._saved.clear()
+
+    def _timed(self, label: str, method: Callable) -> Callable:
+        def timed(*args, **kwargs):
+            start = time.thread_time_ns()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self.ns[label] += time.thread_time_ns() - start
+
+        return timed
