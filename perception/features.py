@@ -12,6 +12,8 @@ grows with the number of points, not with a Python loop over clusters.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sli.perception.segmentation import Clusters
@@ -41,14 +43,16 @@ MAX_RADIUS_M = 1.0  # flat clusters fit huge circles; beyond this they are all "
 MAX_GAP_M = 2.0
 LEG_WIDTH_M = (0.05, 0.35)  # a cluster this wide may be a leg (or two merged legs)
 MAX_NEIGHBOUR_M = 3.0
+_PLUS_MINUS = np.array([[1.0], [-1.0]])  # the two eigenvalues: half trace ± root
+_NO_NEIGHBOUR = np.array([MAX_NEIGHBOUR_M, MAX_NEIGHBOUR_M, 0.0])
 
 
 def beam_spacing(angles: np.ndarray) -> float:
     """Mean angular spacing (rad) of a scan's beams, any geometry; 0 without two finite beams."""
-    a = np.asarray(angles, np.float64).ravel()
-    if len(a) >= 2 and np.isfinite(a[0]) and np.isfinite(a[-1]):
-        return abs(float(a[-1] - a[0])) / (len(a) - 1)
-    a = a[np.isfinite(a)]
+    a = np.asarray(angles).ravel()
+    if len(a) >= 2 and math.isfinite(a[0]) and math.isfinite(a[-1]):
+        return abs(float(a[-1]) - float(a[0])) / (len(a) - 1)
+    a = a[np.isfinite(a)].astype(np.float64)
     return float(np.ptp(a)) / (len(a) - 1) if len(a) >= 2 else 0.0
 
 
@@ -58,91 +62,101 @@ def cluster_features(c: Clusters, angles: np.ndarray) -> np.ndarray:
     if k == 0:
         return np.zeros((0, len(FEATURE_NAMES)), np.float32)
     n = c.counts.astype(np.float64)
-    labels = c.labels
-    cx, cy = c.centroids.T
-    u, v = c.x - cx[labels], c.y - cy[labels]
-    uu, vv, uv = u * u, v * v, u * v
-    # Chord from the first to the last point; its normal points at the sensor.
-    last = c.starts + c.counts - 1
-    x0, y0 = c.x[c.starts], c.y[c.starts]
-    dx, dy = c.x[last] - x0, c.y[last] - y0
-    width = np.hypot(dx, dy)
-    nx, ny = -dy, dx
-    dist = (c.x - x0[labels]) * nx[labels] + (c.y - y0[labels]) * ny[labels]
-    # Inscribed angles at the inner points; the end points get weight 0.
-    inner = np.ones(len(c.x))
-    inner[c.starts] = 0.0
-    inner[last] = 0.0
-    ax, ay = x0[labels] - c.x, y0[labels] - c.y
-    bx, by = c.x[last][labels] - c.x, c.y[last][labels] - c.y
-    angle = np.abs(np.arctan2(ax * by - ay * bx, ax * bx + ay * by)) * inner
-    step = np.empty(len(c.x))
-    step[:-1] = np.hypot(np.diff(c.x), np.diff(c.y))
-    step[last] = 0.0  # no step from one cluster's last point to the next one's first
-    # Every per-cluster sum in one pass over the points.
-    cubes = (uu * u + uv * v, uv * u + vv * v)
-    columns = (uu, vv, uv, *cubes, dist, inner, angle, angle * angle, step)
-    sums = np.add.reduceat(np.column_stack(columns), c.starts)
-    suu, svv, suv, su3, sv3, dist_sum, inner_n, angle_sum, angle_sq_sum, path = sums.T
-    # Principal spreads: eigenvalues of the 2x2 covariance.
-    half_trace = (suu + svv) / (2.0 * n)
+    labels = np.arange(k).repeat(c.counts)
+    xy = c.xy
+    centroids = c.centroids.T  # [2, k]
+    uv = xy - centroids.take(labels, axis=1)  # [2, m]: centroid coordinates
+    # The first and the last point [2 (x, y), 2 (first, last), k]; the chord between them, whose
+    # normal (-dy, dx) points at the sensor.
+    ends = np.array((c.starts, c.starts + c.counts - 1))
+    end_xy = xy.take(ends, axis=1)
+    chord = end_xy[:, 1] - end_xy[:, 0]  # [2, k]: dx, dy
+    width = np.hypot(chord[0], chord[1])
+    # To the first and to the last point from every point: [2 (x, y), 2 (first, last), m].
+    to_ends = end_xy.take(labels, axis=2) - xy[:, None]
+    to_first, to_last = to_ends[:, 0], to_ends[:, 1]
+    # Every per-point column summed per cluster, in one pass over the points.
+    cols = np.empty((9, len(labels)))
+    np.multiply(uv, uv, out=cols[0:2])  # uu, vv
+    np.multiply(uv[0], uv[1], out=cols[2])  # uv
+    np.multiply(cols[0:2], uv, out=cols[3:5])
+    cols[3:5] += cols[2] * uv[::-1]  # uu u + uv v, vv v + uv u
+    # Distance from the chord, > 0 on the far side: (p - first) . (-dy, dx).
+    dist = to_first * (chord.take(labels, axis=1))[::-1]
+    np.subtract(dist[0], dist[1], out=cols[5])
+    # Inscribed angle first-point-last at the inner points; the end points get 0.
+    cross = to_first * to_last[::-1]
+    dot = to_first * to_last
+    angle = cols[6]
+    np.arctan2(cross[0] - cross[1], dot[0] + dot[1], out=angle)
+    np.abs(angle, out=angle)
+    angle[ends.ravel()] = 0.0
+    np.multiply(angle, angle, out=cols[7])
+    cols[8] = c.steps
+    suu, svv, suv, _, _, dist_sum, angle_sum, angle_sq_sum, path = sums = np.add.reduceat(
+        cols, c.starts, axis=1
+    )
+    # Principal spreads: eigenvalues of the 2x2 covariance, major then minor.
+    trace = suu + svv
+    half_trace = trace / (2.0 * n)
     root = np.sqrt(((suu - svv) / (2.0 * n)) ** 2 + (suv / n) ** 2)
-    major = np.sqrt(half_trace + root)
-    minor = np.sqrt(np.maximum(half_trace - root, 0.0))
+    spreads = np.sqrt(np.maximum(half_trace + root * _PLUS_MINUS, 0.0))  # [2, k]
     # Algebraic (Kåsa) circle fit in centroid coordinates.
     det = suu * svv - suv * suv
     collinear = det == 0.0  # no circle through them: a flat cluster (no errstate: it is slow)
     safe = np.where(collinear, 1.0, det)
-    uc = 0.5 * (su3 * svv - sv3 * suv) / safe
-    vc = 0.5 * (sv3 * suu - su3 * suv) / safe
-    radius = np.sqrt(uc * uc + vc * vc + (suu + svv) / n)
-    flat = collinear | ~np.isfinite(radius) | (radius > MAX_RADIUS_M)
+    cubes = sums[3:5]  # su3, sv3
+    centre = 0.5 * (cubes * sums[1::-1] - cubes[::-1] * suv) / safe  # [2, k]
+    squares = centre * centre
+    radius = np.sqrt(squares[0] + squares[1] + trace / n)
+    flat = ~(radius <= MAX_RADIUS_M) | collinear  # NaN and inf too
     radius = np.where(flat, MAX_RADIUS_M, radius)
-    uc, vc = np.where(flat, 0.0, uc), np.where(flat, 0.0, vc)
-    off = np.hypot(u - uc[labels], v - vc[labels]) - radius[labels]
+    centre = np.where(flat, 0.0, centre)
+    off = uv - centre.take(labels, axis=1)
+    off = np.hypot(off[0], off[1]) - radius.take(labels)
     residual = np.sqrt(np.add.reduceat(off * off, c.starts) / n)
-    residual = np.where(flat, minor, residual)
-    toward = nx * -x0 + ny * -y0 < 0.0
-    sign = np.where(toward, -1.0, 1.0) / np.maximum(width, 1e-9)
+    residual = np.where(flat, spreads[1], residual)
+    # Towards the sensor when the normal points at it: (-dy, dx) . (-x0, -y0) < 0.
+    toward = chord[::-1] * end_xy[:, 0]
+    sign = np.where(toward[0] - toward[1] < 0.0, -1.0, 1.0) / np.maximum(width, 1e-9)
     bulge = dist_sum * sign / n
-    inner_n = np.maximum(inner_n, 1.0)
-    a_mean = angle_sum / inner_n
-    a_sq = angle_sq_sum / inner_n
+    inner = np.maximum(n - 2.0, 1.0)  # the points between the ends
+    a_mean = angle_sum / inner
+    a_sq = angle_sq_sum / inner
     out = np.empty((k, len(FEATURE_NAMES)), np.float32)
-    out[:, 0] = np.hypot(cx, cy)
+    out[:, 0] = np.hypot(centroids[0], centroids[1])
     out[:, 1] = width
-    out[:, 2] = major
-    out[:, 3] = minor
+    out[:, 2:4] = spreads.T
     out[:, 4] = radius
     out[:, 5] = residual
     out[:, 6] = bulge
-    out[:, 7] = np.minimum(c.gap_before, MAX_GAP_M)
-    out[:, 8] = np.minimum(c.gap_after, MAX_GAP_M)
-    out[:, 9] = np.minimum(np.maximum(c.rise_before, -MAX_GAP_M), MAX_GAP_M)
-    out[:, 10] = np.minimum(np.maximum(c.rise_after, -MAX_GAP_M), MAX_GAP_M)
+    # Gaps are >= 0: the lower bound only clips the rises.
+    out[:, 7:11] = np.minimum(np.maximum(c.context, -MAX_GAP_M), MAX_GAP_M)
     out[:, 11] = a_mean
     out[:, 12] = np.sqrt(np.maximum(a_sq - a_mean * a_mean, 0.0))
     out[:, 13] = path / np.maximum(width, 1e-3)
     out[:, 14] = c.counts
     spacing = max(beam_spacing(angles), 1e-6)
-    out[:, 15] = width / (np.maximum(out[:, 0], 1e-3) * spacing)
-    out[:, 16:19] = _neighbours(cx, cy, width)
+    out[:, 15] = width / (np.maximum(out[:, 0], 1e-3) * spacing)  # the float32 range, as trained
+    _neighbours(centroids, width, out[:, 16:19])
     return out
 
 
-def _neighbours(cx: np.ndarray, cy: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """[k, 3]: distance to the nearest and the second-nearest other leg-sized cluster (capped at
-    MAX_NEIGHBOUR_M) and the nearest one's width (0 when there is none within the cap)."""
-    k = len(cx)
-    out = np.zeros((k, 3))
-    out[:, :2] = MAX_NEIGHBOUR_M
-    leg = np.flatnonzero((width >= LEG_WIDTH_M[0]) & (width <= LEG_WIDTH_M[1]))
+def _neighbours(centroids: np.ndarray, width: np.ndarray, out: np.ndarray) -> None:
+    """Fills `out` [k, 3]: the distance to the nearest and the second-nearest other leg-sized
+    cluster (capped at MAX_NEIGHBOUR_M) and the nearest one's width (0 when there is none within
+    the cap), from the centroids [2, k]."""
+    k = len(width)
+    out[:] = _NO_NEIGHBOUR
+    leg = ((width >= LEG_WIDTH_M[0]) & (width <= LEG_WIDTH_M[1])).nonzero()[0]
     if k < 2 or not len(leg):
-        return out
-    d = np.hypot(cx[:, None] - cx[leg][None], cy[:, None] - cy[leg][None])  # [k, leg]
+        return
+    diff = centroids[:, :, None] - centroids.take(leg, axis=1)[:, None]  # [2, k, leg]
+    d = np.hypot(diff[0], diff[1])
     d[leg, np.arange(len(leg))] = np.inf  # a cluster is not its own neighbour
-    two = np.partition(d, 1, axis=1)[:, :2] if d.shape[1] > 1 else d  # nearest, second
-    nearest = np.minimum(two, MAX_NEIGHBOUR_M)
+    nearest_leg = d.argmin(1)
+    if len(leg) > 1:
+        d.partition(1, axis=1)  # nearest, second nearest first
+    nearest = np.minimum(d[:, :2], MAX_NEIGHBOUR_M)
     out[:, : nearest.shape[1]] = nearest
-    out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[d.argmin(1)]], 0.0)
-    return out
+    out[:, 2] = np.where(nearest[:, 0] < MAX_NEIGHBOUR_M, width[leg[nearest_leg]], 0.0)

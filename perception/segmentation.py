@@ -5,11 +5,14 @@ become points, and two consecutive points belong to one cluster when they are cl
 `jump` metres. Invalid beams between two points neither split nor join a cluster: the distance
 of the points decides. At most `max_clusters` clusters are kept (the nearest ones) so that a
 pathological scan costs a bounded time; `Clusters.dropped` counts the rest.
+
+The points are kept as coordinate rows ([2, m]: x, then y) so that the per-point arithmetic of
+the features runs on contiguous arrays; a scan costs a fixed few dozen numpy calls.
 """
 
 from __future__ import annotations
 
-import functools
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,45 +28,36 @@ class Clusters:
     """Clusters of one scan in the laser frame. Point arrays hold every kept cluster's points
     back to back; cluster i owns points `starts[i] : starts[i] + counts[i]`."""
 
-    x: np.ndarray  # [m] float64
-    y: np.ndarray  # [m] float64
+    xy: np.ndarray  # [2, m] float64: the points' x, then their y
+    steps: np.ndarray  # [m] distance from each point to the next one of its cluster (0: last)
     starts: np.ndarray  # [k] int64
     counts: np.ndarray  # [k] int64
-    gap_before: np.ndarray  # [k] distance to the previous point of the scan (inf: none)
-    gap_after: np.ndarray  # [k] distance to the next point of the scan (inf: none)
-    rise_before: np.ndarray  # [k] range of the previous point minus the first one's (inf: none)
-    rise_after: np.ndarray  # [k] range of the next point minus the last one's (inf: none)
+    centroids: np.ndarray  # [k, 2] float64 (the features and the legs share them)
+    # [k, 4]: the distance to the previous and to the next point of the scan, the range of the
+    # previous point minus the first one's and of the next point minus the last one's (inf: none)
+    context: np.ndarray
     dropped: int  # clusters left out by the cap
 
     def __len__(self) -> int:
         return len(self.starts)
 
-    @functools.cached_property
-    def labels(self) -> np.ndarray:
-        """Cluster index of every point [m]."""
-        return np.repeat(np.arange(len(self.starts)), self.counts)
 
-    @functools.cached_property
-    def centroids(self) -> np.ndarray:
-        """Cluster centroids [k, 2] in the laser frame (the features and the legs share them)."""
-        if not len(self.starts):
-            return np.zeros((0, 2))
-        sums = np.add.reduceat(np.column_stack([self.x, self.y]), self.starts)
-        return sums / self.counts[:, None]
-
-
-class _Trig:
-    """cos/sin of the last beam geometry seen (scans of one sensor share their angles)."""
+class _Beams:
+    """Unit vectors [2, n] of the last beam geometry seen (scans of one sensor share their
+    angles) and which of its angles are finite (None: all)."""
 
     def __init__(self) -> None:
-        self._angles = np.zeros(0, np.float64)
-        self._cos = self._sin = self._angles
+        self._angles = np.zeros(0, np.float64)  # as given (often float32): no conversion per scan
+        self.directions = np.zeros((2, 0))
+        self.finite: np.ndarray | None = None
 
-    def __call__(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if angles.shape != self._angles.shape or not np.array_equal(angles, self._angles):
-            self._angles = np.array(angles, np.float64)
-            self._cos, self._sin = np.cos(self._angles), np.sin(self._angles)
-        return self._cos, self._sin
+    def update(self, angles: np.ndarray) -> None:
+        if angles.shape != self._angles.shape or not (angles == self._angles).all():
+            self._angles = angles.copy()
+            a = angles.astype(np.float64)
+            self.directions = np.array((np.cos(a), np.sin(a)))
+            finite = np.isfinite(a)
+            self.finite = None if finite.all() else finite
 
 
 class Segmenter:
@@ -78,54 +72,58 @@ class Segmenter:
             raise ValueError("segmentation needs jump > 0, min_points >= 1, max_range > 0")
         self.jump, self.min_points = float(jump), int(min_points)
         self.max_range, self.max_clusters = float(max_range), int(max_clusters)
-        self._trig = _Trig()
+        # `r <= _upper` is false for NaN and inf too, so one comparison checks finiteness
+        self._upper = min(self.max_range, sys.float_info.max)
+        self._beams = _Beams()
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> Clusters:
         r = np.asarray(ranges, np.float64).ravel()
-        a = np.asarray(angles, np.float64).ravel()
+        a = np.asarray(angles).ravel()
         if len(r) != len(a):
             raise ValueError(f"scan has {len(r)} ranges but {len(a)} angles")
-        with np.errstate(invalid="ignore"):
-            valid = np.isfinite(r) & (r > 0.0) & (r <= self.max_range)
-        idx = np.flatnonzero(valid & np.isfinite(a))
+        beams = self._beams
+        beams.update(a)
+        valid = (r > 0.0) & (r <= self._upper)
+        if beams.finite is not None:
+            valid &= beams.finite
+        idx = valid.nonzero()[0]
         if len(idx) < self.min_points:
             return _empty()
-        cos, sin = self._trig(a)
         rv = r[idx]
-        x, y = rv * cos[idx], rv * sin[idx]
-        step = np.hypot(np.diff(x), np.diff(y))
-        breaks = np.flatnonzero(step > self.jump)
-        starts = np.concatenate(([0], breaks + 1))
-        counts = np.diff(np.append(starts, len(x)))
-        inf = np.array([np.inf])
-        gap_before = np.concatenate((inf, step[breaks]))
-        gap_after = np.concatenate((step[breaks], inf))
+        xy = beams.directions.take(idx, axis=1) * rv
+        d = xy[:, 1:] - xy[:, :-1]
+        step = np.hypot(d[0], d[1])
+        breaks = (step > self.jump).nonzero()[0]
+        bounds = np.concatenate(([-1], breaks, [len(rv) - 1]))  # last point of each cluster
+        counts = bounds[1:] - bounds[:-1]
+        # Per cluster: gap before, gap after, rise before, rise after (inf: the scan's ends).
+        context = np.full((4, len(counts)), np.inf)
+        context[0, 1:] = context[1, :-1] = step[breaks]
         rise = rv[breaks + 1] - rv[breaks]  # across each break, from before to after
-        rise_before = np.concatenate((inf, -rise))
-        rise_after = np.concatenate((rise, inf))
-        keep = np.flatnonzero(counts >= self.min_points)
+        context[2, 1:] = -rise
+        context[3, :-1] = rise
+        kept = counts >= self.min_points
+        keep = kept.nonzero()[0]
         dropped = 0
         if len(keep) > self.max_clusters:
             dropped = len(keep) - self.max_clusters
-            mean_range = np.add.reduceat(rv, starts)[keep] / counts[keep]
+            mean_range = np.add.reduceat(rv, bounds[:-1] + 1)[keep] / counts[keep]
             keep = np.sort(keep[np.argsort(mean_range, kind="stable")[: self.max_clusters]])
-        starts, counts = starts[keep], counts[keep]
-        total = int(counts.sum())
-        new_starts = np.cumsum(counts) - counts
-        points = np.arange(total) - np.repeat(new_starts - starts, counts)
+            kept = np.zeros(len(counts), bool)
+            kept[keep] = True
+        points = kept.repeat(counts).nonzero()[0]
+        steps = np.zeros(len(rv))
+        steps[:-1] = step
+        steps[breaks] = 0.0  # every cluster ends at a break or at the scan's last point
+        counts = counts[keep]
+        starts = counts.cumsum() - counts
+        xy = xy.take(points, axis=1)
+        centroids = np.add.reduceat(xy, starts, axis=1) / counts
         return Clusters(
-            x[points],
-            y[points],
-            new_starts,
-            counts,
-            gap_before[keep],
-            gap_after[keep],
-            rise_before[keep],
-            rise_after[keep],
-            dropped,
+            xy, steps[points], starts, counts, centroids.T, context.take(keep, axis=1).T, dropped
         )
 
 
 def _empty() -> Clusters:
     f, i = np.zeros(0, np.float64), np.zeros(0, np.int64)
-    return Clusters(f, f, i, i, f, f, f, f, 0)
+    return Clusters(np.zeros((2, 0)), f, i, i, np.zeros((0, 2)), np.zeros((0, 4)), 0)
