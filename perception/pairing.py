@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sli.perception.geometry import pair_distances
+
 DEFAULT_MAX_PAIR_M = 0.5  # centre-to-centre distance of a person's two legs in mid stride
 
 
@@ -17,10 +19,9 @@ def pair_legs(
     n = len(legs)
     if n < 2:
         return legs.copy(), np.zeros(n, bool)
-    d = np.hypot(legs[:, None, 0] - legs[None, :, 0], legs[:, None, 1] - legs[None, :, 1])
-    i, j = np.nonzero(d <= max_pair)
-    i, j = i[i < j], j[i < j]
-    order = np.argsort(d[i, j], kind="stable")
+    i, j, d = pair_distances(legs)
+    close = (d <= max_pair).nonzero()[0]
+    order = close[d[close].argsort(kind="stable")]  # nearest first; ties in row order
     # A handful of candidate pairs per scan: a plain loop over them is the cheapest greedy pass.
     used = [False] * n
     first, second = [], []
@@ -29,6 +30,10 @@ def pair_legs(
             used[a] = used[b] = True
             first.append(a)
             second.append(b)
-    alone = [k for k in range(n) if not used[k]]
-    people = np.concatenate([(legs[first] + legs[second]) / 2.0, legs[alone]])
-    return people, np.arange(len(people)) < len(first)
+    pairs = len(first)
+    # Every leg once: the first legs of the pairs, their second legs, the lone ones.
+    picked = legs.take(first + second + [k for k in range(n) if not used[k]], axis=0)
+    people = picked[pairs:]
+    people[:pairs] += picked[:pairs]
+    people[:pairs] /= 2.0
+    return people, np.arange(len(people)) < pairs

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from sli.perception.geometry import pair_distances
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -42,6 +44,8 @@ class TrackReport:
 
 
 _BIG = 1e9
+_NONE = np.zeros(0, np.int64)
+_NONE.flags.writeable = False
 
 
 class PersonTracker:
@@ -78,22 +82,18 @@ class PersonTracker:
         self.hits[rows] += 1
         self.last_seen[rows] = t
         self.confirmed |= self.hits >= self.config.confirm_hits
-        fresh = np.ones(len(z), bool)
-        fresh[cols] = False
-        self._birth(t, z[fresh], r[fresh])
+        if len(cols) < len(z):
+            fresh = np.ones(len(z), bool)
+            fresh[cols] = False
+            self._birth(t, z[fresh], r[fresh])
         self._delete(t)
         return self.report()
 
     def report(self) -> TrackReport:
         c = self.confirmed
         stamp = 0.0 if self.t is None else self.t
-        return TrackReport(
-            stamp,
-            self.ids[c].copy(),
-            self.x[c, :2].copy(),
-            self.x[c, 2:].copy(),
-            self.last_seen[c] < stamp,
-        )
+        x = self.x[c]  # boolean indexing copies: the report does not follow the tracker
+        return TrackReport(stamp, self.ids[c], x[:, :2], x[:, 2:], self.last_seen[c] < stamp)
 
     # ----- filter steps -----
 
@@ -121,13 +121,11 @@ class PersonTracker:
         return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
 
     def _assign(self, z: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        empty = np.zeros(0, np.int64)
         if not len(self.ids) or not len(z):
-            return empty, empty
+            return _NONE, _NONE
         d2 = self._distances(z, r)
         gated = d2 <= self.config.gate_chi2
-        if not gated.any():
-            return empty, empty
+        # Nothing within the gate: every pair costs _BIG and `ok` below drops them all.
         rows, cols = linear_sum_assignment(np.where(gated, d2, _BIG))
         ok = gated[rows, cols]
         return rows[ok], cols[ok]
@@ -135,15 +133,15 @@ class PersonTracker:
     def _correct(self, rows: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
         if not len(rows):
             return
-        p = self.p[rows]
+        p = self.p.take(rows, axis=0)
         inv = np.empty((len(rows), 2, 2))  # of the innovation covariance P[:2, :2] + r I
         inv[:, 0, 0] = p[:, 1, 1] + r
         inv[:, 1, 1] = p[:, 0, 0] + r
         inv[:, 0, 1] = inv[:, 1, 0] = -p[:, 0, 1]
         inv /= (inv[:, 0, 0] * inv[:, 1, 1] - inv[:, 0, 1] * inv[:, 0, 1])[:, None, None]
         gain = p[:, :, :2] @ inv  # [k, 4, 2]
-        resid = z - self.x[rows, :2]
-        self.x[rows] += (gain @ resid[:, :, None])[:, :, 0]
+        x = self.x.take(rows, axis=0)
+        self.x[rows] = x + (gain @ (z - x[:, :2])[:, :, None])[:, :, 0]
         self.p[rows] = p - gain @ p[:, :2, :]
 
     def _birth(self, t: float, z: np.ndarray, r: np.ndarray) -> None:
@@ -169,13 +167,12 @@ class PersonTracker:
         cfg = self.config
         unseen = t - self.last_seen
         keep = np.where(self.confirmed, unseen <= cfg.coast_s, unseen <= cfg.tentative_timeout_s)
-        conf = np.flatnonzero(self.confirmed & keep)
+        conf = (self.confirmed & keep).nonzero()[0]
         if len(conf) > 1:
-            pos = self.x[conf, :2]
-            d = np.hypot(pos[:, None, 0] - pos[None, :, 0], pos[:, None, 1] - pos[None, :, 1])
-            i, j = np.nonzero(d < cfg.merge_m)
-            i, j = i[i < j], j[i < j]
-            if len(i):
+            i, j, d = pair_distances(self.x.take(conf, axis=0)[:, :2])
+            close = (d < cfg.merge_m).nonzero()[0]
+            if len(close):
+                i, j = i[close], j[close]
                 # Of two tracks on one person, the one with fewer hits (the younger) goes.
                 younger = np.where(self.hits[conf[i]] >= self.hits[conf[j]], conf[j], conf[i])
                 keep[younger] = False
