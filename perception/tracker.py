@@ -78,7 +78,7 @@ class PersonTracker:
         z = np.asarray(z, np.float64).reshape(-1, 2)
         r = np.asarray(z_std, np.float64).reshape(-1) ** 2
         rows, cols = self._assign(z, r)
-        self._correct(rows, z[cols], r[cols])
+        self._correct(rows, z.take(cols, axis=0), r[cols])
         self.hits[rows] += 1
         self.last_seen[rows] = t
         self.confirmed |= self.hits >= self.config.confirm_hits
@@ -166,7 +166,7 @@ class PersonTracker:
     def _delete(self, t: float) -> None:
         cfg = self.config
         unseen = t - self.last_seen
-        keep = np.where(self.confirmed, unseen <= cfg.coast_s, unseen <= cfg.tentative_timeout_s)
+        keep = unseen <= np.where(self.confirmed, cfg.coast_s, cfg.tentative_timeout_s)
         conf = (self.confirmed & keep).nonzero()[0]
         if len(conf) > 1:
             i, j, d = pair_distances(self.x.take(conf, axis=0)[:, :2])
