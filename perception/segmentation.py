@@ -47,13 +47,16 @@ class _Beams:
     angles) and which of its angles are finite (None: all)."""
 
     def __init__(self) -> None:
-        self._angles = np.zeros(0, np.float64)  # as given (often float32): no conversion per scan
+        # The angles as given (often float32), by their bytes: comparing those costs a tenth of
+        # comparing the values, and NaN angles then match too.
+        self._key = ("", b"")
         self.directions = np.zeros((2, 0))
         self.finite: np.ndarray | None = None
 
     def update(self, angles: np.ndarray) -> None:
-        if angles.shape != self._angles.shape or not (angles == self._angles).all():
-            self._angles = angles.copy()
+        key = (angles.dtype.str, angles.tobytes())
+        if key != self._key:
+            self._key = key
             a = angles.astype(np.float64)
             self.directions = np.array((np.cos(a), np.sin(a)))
             finite = np.isfinite(a)
