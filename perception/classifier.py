@@ -23,6 +23,7 @@ FEATURES_KEY = "sli.leg_features"
 THRESHOLD_KEY = "sli.leg_threshold"
 PROVENANCE_KEY = "sli.leg_provenance"
 OUTPUT = "probabilities"
+_OUTPUTS = [OUTPUT]
 
 
 class ClassifierError(ValueError):
@@ -72,6 +73,9 @@ class LegClassifier:
         if OUTPUT not in {o.name for o in self._session.get_outputs()}:
             raise ClassifierError(f"leg classifier has no output {OUTPUT!r}")
         self._input = inputs[0].name
+        # Built once: `run` otherwise makes default run options on every call (a tenth of the
+        # call on a scan's dozen rows).
+        self._run_options = ort.RunOptions()
 
     @classmethod
     def load(cls, path: str | Path) -> LegClassifier:
@@ -123,7 +127,7 @@ class LegClassifier:
         rows = np.ascontiguousarray(features, np.float32)
         if not len(rows):  # a scan without clusters: no call into onnxruntime
             return np.zeros(0, np.float32)
-        (out,) = self._session.run([OUTPUT], {self._input: rows})
+        (out,) = self._session.run(_OUTPUTS, {self._input: rows}, self._run_options)
         return out[:, 1]
 
 
