@@ -44,6 +44,10 @@ class TrackReport:
 
 
 _BIG = 1e9
+# Constant velocity: F = I with dt at (x, vx) and (y, vy), as indices into (0, 1, dt); the white
+# acceleration noise as indices into (0, qp, qc, qv).
+_MOTION_CELLS = np.array([[1, 0, 2, 0], [0, 1, 0, 2], [0, 0, 1, 0], [0, 0, 0, 1]])
+_NOISE_CELLS = np.array([[1, 0, 2, 0], [0, 1, 0, 2], [2, 0, 3, 0], [0, 2, 0, 3]])
 _NONE = np.zeros(0, np.int64)
 _NONE.flags.writeable = False
 
@@ -100,12 +104,14 @@ class PersonTracker:
     def _predict(self, dt: float) -> None:
         if dt <= 0.0 or not len(self.ids):
             return
-        if self._motion is None or self._motion[0] != dt:  # scans of one laser: one period
-            f = np.eye(4)
-            f[0, 2] = f[1, 3] = dt
+        # Scans of one laser have one period, but stamps summed in floating point (or taken
+        # from a clock) differ in the last bits from scan to scan: the model is rebuilt often,
+        # from its few distinct entries placed by index.
+        if self._motion is None or self._motion[0] != dt:
+            f = np.array((0.0, 1.0, dt)).take(_MOTION_CELLS)
             q = self.config.accel_std**2
             qp, qc, qv = q * dt**4 / 4.0, q * dt**3 / 2.0, q * dt**2
-            noise = np.array([[qp, 0, qc, 0], [0, qp, 0, qc], [qc, 0, qv, 0], [0, qc, 0, qv]])
+            noise = np.array((0.0, qp, qc, qv)).take(_NOISE_CELLS)
             self._motion = (dt, f, noise)
         _, f, noise = self._motion
         self.x = self.x @ f.T
