@@ -97,10 +97,12 @@ class Segmenter:
         d = xy[:, 1:] - xy[:, :-1]
         step = np.hypot(d[0], d[1])
         breaks = (step > self.jump).nonzero()[0]
-        bounds = np.concatenate(([-1], breaks, [len(rv) - 1]))  # last point of each cluster
+        bounds = np.empty(len(breaks) + 2, np.int64)  # last point of each cluster
+        bounds[0], bounds[1:-1], bounds[-1] = -1, breaks, len(rv) - 1
         counts = bounds[1:] - bounds[:-1]
         # Per cluster: gap before, gap after, rise before, rise after (inf: the scan's ends).
-        context = np.full((4, len(counts)), np.inf)
+        context = np.empty((4, len(counts)))
+        context[::2, 0] = context[1::2, -1] = np.inf  # np.full is a Python function
         context[0, 1:] = context[1, :-1] = step[breaks]
         rise = rv[breaks + 1] - rv[breaks]  # across each break, from before to after
         context[2, 1:] = -rise
