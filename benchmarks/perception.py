@@ -58,7 +58,8 @@ def revision(rev: str, into: Path):
         ["git", "-C", str(repo), "archive", rev, "perception"], check=True, capture_output=True
     ).stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(into, filter="data")
+        # This repository's own files; the "data" filter where this Python has it (3.11.4 on)
+        tar.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
     name = "perception_" + "".join(ch if ch.isalnum() else "_" for ch in rev)
     package = (into / "perception").rename(into / name)
     for source in package.glob("*.py"):
