@@ -54,9 +54,16 @@ def revision(rev: str, into: Path):
     """The perception package of git revision `rev`, unpacked into `into` as a package of another
     name (its own imports renamed) so that it runs beside the working tree's."""
     repo = Path(__file__).resolve().parent.parent
-    archive = subprocess.run(
-        ["git", "-C", str(repo), "archive", rev, "perception"], check=True, capture_output=True
-    ).stdout
+    result = subprocess.run(
+        ["git", "-C", str(repo), "archive", rev, "perception"], capture_output=True
+    )
+    if result.returncode != 0:
+        print(
+            f"benchmarks/perception.py: --against {rev}: not a revision with perception/",
+            file=sys.stderr,
+        )
+        sys.exit(2)
+    archive = result.stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         # This repository's own files; the "data" filter where this Python has it (3.11.4 on)
         tar.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
