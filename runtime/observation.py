@@ -6,7 +6,7 @@ exact rules (cell geometry, what a NaN or a no-return beam means, overlapping pe
 
 Speed comes from doing the geometry once. Per-cell polar coordinates depend only on the spec,
 and the beam that owns each cell depends only on the scan's angles (cached, keyed on the angle
-array), so one tick is a gather of per-beam free distances, a compare, and a scatter of the hit
+values), so one tick is a gather of per-beam free distances, a compare, and a scatter of the hit
 cells.
 """
 
@@ -51,15 +51,17 @@ class _BeamLookup:
     The beams sorted by angle (with copies across ±π, for sectors that straddle the seam behind
     the robot) are the columns of a sparse table of running maxima; the beams that cross a cell
     are one contiguous run of columns, so the largest free distance among them is the larger of
-    two table entries, `query_a` and `query_b` (flat indices; both point at a −inf sentinel for a
-    cell that no beam crosses).
+    two table entries, `queries[0]` and `queries[1]` (flat indices; both point at a −inf
+    sentinel for a cell that no beam crosses, or that the footprint covers).
     """
 
-    angles: np.ndarray  # float32 copy of the angle array this lookup was made for (cache key)
+    key: bytes  # the float32 angle array this lookup was made for, as bytes (cache key)
+    size: int  # beams
     sorted_beams: np.ndarray  # intp [m]: beam index of each table column
-    query_a: np.ndarray  # intp [S*S]
-    query_b: np.ndarray  # intp [S*S]
+    queries: np.ndarray  # intp [2, S*S]
     table: np.ndarray  # float32 [levels, m + 1], refilled every tick; last column −inf
+    # (lower, upper, out) views of the table that build each level ≥ 1 from the one below
+    merges: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
     # Robot-frame beam directions, float64 [n]: hits are placed in float64, so that a hit on a
     # cell boundary lands where a float64 reference puts it.
     cos: np.ndarray
@@ -131,8 +133,7 @@ class ObservationBuilder:
         self.goal = np.empty(spec.goal_shape, np.float32)
         self.observation = Observation(self.sensor_map, self.ped_map, self.goal)
         self._sensor_flat = self.sensor_map.reshape(-1)
-        self._cell_free_dist = np.empty(size * size, np.float32)
-        self._cell_free_b = np.empty(size * size, np.float32)
+        self._cell_free = np.empty((2, size * size), np.float32)
         self._unknown_cells = np.empty(size * size, bool)
 
         self._lookup: _BeamLookup | None = None
@@ -207,9 +208,12 @@ class ObservationBuilder:
     # -- sensor map ---------------------------------------------------------------------------
 
     def _beam_lookup(self, angles: np.ndarray) -> _BeamLookup:
-        """The cached lookup for `angles`, rebuilt when the angle array changes."""
+        """The cached lookup for `angles`, rebuilt when the angle values change (compared as
+        bytes: cheaper than an element-wise compare, and an array changed in place since the
+        last call still misses)."""
+        key = angles.tobytes()
         lookup = self._lookup
-        if lookup is not None and np.array_equal(lookup.angles, angles):
+        if lookup is not None and lookup.key == key:
             return lookup
         n = len(angles)
         wrapped = (angles.astype(np.float64) + math.pi) % (2.0 * math.pi) - math.pi
@@ -228,19 +232,33 @@ class ObservationBuilder:
         last = np.searchsorted(column_angle, hi, side="right") - 1
         count = last - first + 1
         crossed = count > 0
+        # Footprint cells are overwritten whatever their beams saw; their wide sectors (a
+        # corner at the laser) would need the most table levels.
+        crossed[self._footprint] = False
         level = np.zeros_like(count)
         level[crossed] = np.floor(np.log2(count[crossed])).astype(count.dtype)
         levels = int(level.max()) + 1
         width = m + 1  # one −inf sentinel column
-        query_a = np.where(crossed, level * width + first, m)
-        query_b = np.where(crossed, level * width + last - (1 << level) + 1, m)
+        queries = np.stack(
+            (
+                np.where(crossed, level * width + first, m),
+                np.where(crossed, level * width + last - (1 << level) + 1, m),
+            )
+        )
         table = np.full((levels, width), -np.inf, np.float32)
+        # Level j, column i is the larger of level j − 1's columns i and i + 2^(j−1).
+        steps = [(1 << (j - 1), m - (1 << j) + 1) for j in range(1, levels)]
+        merges = tuple(
+            (table[j - 1, :count], table[j - 1, step : step + count], table[j, :count])
+            for j, (step, count) in enumerate(steps, start=1)
+        )
         lookup = _BeamLookup(
-            angles=angles.copy(),
+            key=key,
+            size=n,
             sorted_beams=column_beam,
-            query_a=query_a.astype(np.intp),
-            query_b=query_b.astype(np.intp),
+            queries=queries.astype(np.intp),
             table=table,
+            merges=merges,
             cos=np.cos(angles.astype(np.float64) + self.laser_pose[2]),
             sin=np.sin(angles.astype(np.float64) + self.laser_pose[2]),
         )
@@ -262,8 +280,8 @@ class ObservationBuilder:
             return
         ranges = np.asarray(ranges, np.float32)
         lookup = self._beam_lookup(np.asarray(angles, np.float32))
-        if len(ranges) != len(lookup.angles):
-            raise ValueError(f"scan has {len(ranges)} ranges but {len(lookup.angles)} angles")
+        if len(ranges) != lookup.size:
+            raise ValueError(f"scan has {len(ranges)} ranges but {lookup.size} angles")
         with np.errstate(invalid="ignore"):  # NaN compares False: neither a hit nor a no-return
             hit = (ranges >= range_min) & (ranges < range_max)
             no_return = ranges >= range_max
@@ -276,20 +294,16 @@ class ObservationBuilder:
         # Sparse table: level j, column i holds the largest free distance of columns
         # i .. i + 2^j − 1.
         table = lookup.table
-        m = len(lookup.sorted_beams)
-        np.take(free_dist, lookup.sorted_beams, out=table[0, :m])
-        for j in range(1, len(table)):
-            step, count = 1 << (j - 1), m - (1 << j) + 1
-            below = table[j - 1]
-            np.maximum(below[:count], below[step : step + count], out=table[j, :count])
-        flat_table = table.reshape(-1)
-        np.take(flat_table, lookup.query_a, out=self._cell_free_dist)
-        np.take(flat_table, lookup.query_b, out=self._cell_free_b)
-        np.maximum(self._cell_free_dist, self._cell_free_b, out=self._cell_free_dist)
+        np.take(free_dist, lookup.sorted_beams, out=table[0, : len(lookup.sorted_beams)])
+        for lower, upper, out in lookup.merges:
+            np.maximum(lower, upper, out=out)
+        cell_free = self._cell_free
+        np.take(table.reshape(-1), lookup.queries, out=cell_free)
+        np.maximum(cell_free[0], cell_free[1], out=cell_free[0])
 
         # free where the cell centre is nearer than the free distance of some beam crossing the
         # cell, unknown elsewhere
-        np.greater_equal(self._cell_rho, self._cell_free_dist, out=self._unknown_cells)
+        np.greater_equal(self._cell_rho, cell_free[0], out=self._unknown_cells)
         flat.fill(spec.free)
         flat[self._unknown_cells] = spec.unknown
 

@@ -152,6 +152,19 @@ def test_angle_lookup_is_rebuilt_for_new_angles_and_length_is_checked():
         build(builder, ranges=ranges, angles=degrees(-90, 90, 181))
 
 
+def test_angles_changed_in_place_rebuild_the_lookup():
+    # The lookup is keyed on the angle values, not the array: a driver that reuses its angle
+    # buffer for a new geometry gets the new one.
+    angles = degrees(-60, 60, 121)
+    ranges = np.full(121, np.inf, np.float32)
+    builder = ObservationBuilder()
+    assert build(builder, ranges=ranges, angles=angles).sensor_map[0, 0, 5, 23] == FREE
+    angles += np.float32(math.pi)  # the same array, now looking backwards
+    grid = build(builder, ranges=ranges, angles=angles).sensor_map[0, 0]
+    assert grid[5, 23] == UNK and grid[42, 23] == FREE  # 2.3 m ahead, 2.3 m behind
+    assert np.array_equal(grid, build(ranges=ranges, angles=angles.copy()).sensor_map[0, 0])
+
+
 def test_full_circle_scan_has_no_seam_behind_the_robot():
     angles = np.radians(np.arange(0.0, 360.0, 1.0)).astype(np.float32)  # 0..359°, not ±180°
     grid = build(ranges=np.full(360, 2.0, np.float32), angles=angles).sensor_map[0, 0]
