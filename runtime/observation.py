@@ -62,10 +62,10 @@ class _BeamLookup:
     table: np.ndarray  # float32 [levels, m + 1], refilled every tick; last column −inf
     # (lower, upper, out) views of the table that build each level ≥ 1 from the one below
     merges: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
-    # Robot-frame beam directions, float64 [n]: hits are placed in float64, so that a hit on a
-    # cell boundary lands where a float64 reference puts it.
-    cos: np.ndarray
-    sin: np.ndarray
+    # Robot-frame beam directions (cos, sin), float64 [2, n]: hits are placed in float64, so
+    # that a hit on a cell boundary lands where a float64 reference puts it.
+    directions: np.ndarray
+    hit_points: np.ndarray  # float64 [2, n]: each tick's hit (row, col), refilled in place
 
 
 class ObservationBuilder:
@@ -110,6 +110,19 @@ class ObservationBuilder:
         self._sector_lo = phi + corners.min(axis=0) - 1e-9
         self._sector_hi = phi + corners.max(axis=0) + 1e-9
         self._footprint = np.flatnonzero(np.hypot(robot_x, robot_y) <= spec.robot_radius)
+        self._laser_xy = np.array([[lx], [ly]])
+        # Hits are located by (row, col), each clamped to [−1, S]: as the key row·(S + 2) + col
+        # (negative keys count from the end) they are distinct on a table of (S + 2)² entries,
+        # which sends a cell on the map to its index and the rest to a spare cell after the map.
+        spare = size * size
+        edge = np.arange(-1, size + 1)
+        hit_rows, hit_cols = np.meshgrid(edge, edge, indexing="ij")
+        on_map = (hit_rows >= 0) & (hit_rows < size) & (hit_cols >= 0) & (hit_cols < size)
+        self._hit_cell = np.empty((size + 2) ** 2, np.intp)
+        self._hit_cell[hit_rows * (size + 2) + hit_cols] = np.where(
+            on_map, hit_rows * size + hit_cols, spare
+        )
+        self._hit_key_weights = np.array([size + 2.0, 1.0])
         # Pedestrian disks are drawn on a padded copy of the grid, so that a disk crossing the
         # map edge needs no bounds checks: the window of cells around a pedestrian's own cell
         # that can hold disk cells, and positions clamped to just beyond the reach of the map.
@@ -128,16 +141,17 @@ class ObservationBuilder:
         self._ped_padded_flat = self._ped_padded.reshape(3, -1)
         self._ped_interior = self._ped_padded[:, self._pad : -self._pad, self._pad : -self._pad]
 
-        self.sensor_map = np.empty(spec.sensor_shape, np.float32)
+        # the sensor map's cells, then the spare cell that hits off the map land on
+        self._sensor_cells = np.empty(spare + 1, np.float32)
+        self._sensor_flat = self._sensor_cells[:spare]
+        self.sensor_map = self._sensor_flat.reshape(spec.sensor_shape)
         self.ped_map = np.empty(spec.ped_shape, np.float32)
         self.goal = np.empty(spec.goal_shape, np.float32)
         self.observation = Observation(self.sensor_map, self.ped_map, self.goal)
-        self._sensor_flat = self.sensor_map.reshape(-1)
-        self._cell_free = np.empty((2, size * size), np.float32)
-        self._unknown_cells = np.empty(size * size, bool)
+        self._cell_free = np.empty((2, spare), np.float32)
+        self._unknown_cells = np.empty(spare, bool)
 
         self._lookup: _BeamLookup | None = None
-        self._free_dist = np.empty(0, np.float32)  # per beam; sized by the lookup
         if angles is not None:
             self._beam_lookup(np.asarray(angles, np.float32))
 
@@ -252,6 +266,7 @@ class ObservationBuilder:
             (table[j - 1, :count], table[j - 1, step : step + count], table[j, :count])
             for j, (step, count) in enumerate(steps, start=1)
         )
+        robot_angles = angles.astype(np.float64) + self.laser_pose[2]
         lookup = _BeamLookup(
             key=key,
             size=n,
@@ -259,11 +274,10 @@ class ObservationBuilder:
             queries=queries.astype(np.intp),
             table=table,
             merges=merges,
-            cos=np.cos(angles.astype(np.float64) + self.laser_pose[2]),
-            sin=np.sin(angles.astype(np.float64) + self.laser_pose[2]),
+            directions=np.stack((np.cos(robot_angles), np.sin(robot_angles))),
+            hit_points=np.empty((2, n)),
         )
         self._lookup = lookup
-        self._free_dist = np.empty(n, np.float32)
         return lookup
 
     def _render_sensor_map(
@@ -282,39 +296,43 @@ class ObservationBuilder:
         lookup = self._beam_lookup(np.asarray(angles, np.float32))
         if len(ranges) != lookup.size:
             raise ValueError(f"scan has {len(ranges)} ranges but {lookup.size} angles")
-        with np.errstate(invalid="ignore"):  # NaN compares False: neither a hit nor a no-return
+        # NaN compares False: neither a hit nor a no-return; its NaN below stays off the map.
+        with np.errstate(invalid="ignore"):
             hit = (ranges >= range_min) & (ranges < range_max)
             no_return = ranges >= range_max
-        # Per beam, the distance up to which it saw free space: the hit, range_max for a
-        # no-return, nothing (−inf) for an invalid beam.
-        free_dist = self._free_dist
-        free_dist.fill(-np.inf)
-        np.copyto(free_dist, ranges, where=hit)
-        free_dist[no_return] = range_max
-        # Sparse table: level j, column i holds the largest free distance of columns
-        # i .. i + 2^j − 1.
-        table = lookup.table
-        np.take(free_dist, lookup.sorted_beams, out=table[0, : len(lookup.sorted_beams)])
-        for lower, upper, out in lookup.merges:
-            np.maximum(lower, upper, out=out)
-        cell_free = self._cell_free
-        np.take(table.reshape(-1), lookup.queries, out=cell_free)
-        np.maximum(cell_free[0], cell_free[1], out=cell_free[0])
+            # Per beam, the distance up to which it saw free space: the hit, range_max for a
+            # no-return, nothing (−inf) for an invalid beam.
+            free_dist = np.where(hit, ranges, -np.inf)
+            np.copyto(free_dist, range_max, where=no_return)
+            # Sparse table: level j, column i holds the largest free distance of columns
+            # i .. i + 2^j − 1.
+            table = lookup.table
+            np.take(free_dist, lookup.sorted_beams, out=table[0, : len(lookup.sorted_beams)])
+            for lower, upper, out in lookup.merges:
+                np.maximum(lower, upper, out=out)
+            cell_free = self._cell_free
+            np.take(table.reshape(-1), lookup.queries, out=cell_free)
+            np.maximum(cell_free[0], cell_free[1], out=cell_free[0])
 
-        # free where the cell centre is nearer than the free distance of some beam crossing the
-        # cell, unknown elsewhere
-        np.greater_equal(self._cell_rho, cell_free[0], out=self._unknown_cells)
-        flat.fill(spec.free)
-        flat[self._unknown_cells] = spec.unknown
+            # free where the cell centre is nearer than the free distance of some beam crossing
+            # the cell, unknown elsewhere
+            np.greater_equal(self._cell_rho, cell_free[0], out=self._unknown_cells)
+            flat.fill(spec.free)
+            flat[self._unknown_cells] = spec.unknown
 
-        # occupied: every hit's own cell, whichever beam owns that cell
-        r = ranges[hit].astype(np.float64)
-        half, res, size = spec.half_extent, spec.resolution, spec.map_size
-        lx, ly, _ = self.laser_pose
-        rows = np.floor((half - (lx + r * lookup.cos[hit])) / res)
-        cols = np.floor((half - (ly + r * lookup.sin[hit])) / res)
-        in_map = (rows >= 0) & (rows < size) & (cols >= 0) & (cols < size)
-        flat[(rows[in_map] * size + cols[in_map]).astype(np.intp)] = spec.occupied
+            # occupied: every hit's own cell, whichever beam owns that cell, computed for every
+            # beam (NaN where none hit) in the float64 steps of the per-hit formula
+            points = lookup.hit_points
+            np.multiply(lookup.directions, np.where(hit, ranges, np.nan), out=points)
+            points += self._laser_xy
+            np.subtract(spec.half_extent, points, out=points)
+            np.divide(points, spec.resolution, out=points)
+            np.floor(points, out=points)
+            # (row, col) clamped to one beyond the map (NaN too) -> a key on a grid with one
+            # spare row and column -> the sensor map cell, or a spare cell behind the map.
+            np.fmax(np.fmin(points, spec.map_size, out=points), -1.0, out=points)
+        keys = (self._hit_key_weights @ points).astype(np.intp)
+        self._sensor_cells[self._hit_cell[keys]] = spec.occupied
         flat[self._footprint] = spec.footprint
 
     # -- pedestrian map -----------------------------------------------------------------------
