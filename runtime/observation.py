@@ -129,17 +129,28 @@ class ObservationBuilder:
         reach = math.ceil(spec.pedestrian_radius / res) + 1
         self._pad = 2 * reach + 2
         self._clamp = (-(reach + 1.0), size + reach + 1.0)
+        self._disk_d2 = (spec.pedestrian_radius / res) ** 2
         padded = size + 2 * self._pad
         offsets = np.arange(-reach, reach + 1)
         window = np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=0).reshape(2, -1)
         self._window = window.astype(np.float64)[None, :, :]  # [1, 2 (row, col), K]
-        # (row, col) -> flat index on the padded canvas, for window offsets and own cells
-        self._window_flat = (window[0] * padded + window[1])[None, :]  # [1, K]
+        # (row, col) -> flat index on the padded canvas: strides for own cells, and the window
+        # offsets counted from the canvas origin
         self._padded_strides = np.array([padded, 1.0])
-        self._padded_origin = self._pad * (padded + 1)
-        self._ped_padded = np.zeros((3, padded, padded), np.float32)
-        self._ped_padded_flat = self._ped_padded.reshape(3, -1)
-        self._ped_interior = self._ped_padded[:, self._pad : -self._pad, self._pad : -self._pad]
+        self._window_flat = (window[0] * padded + window[1])[None, :] + self._pad * (padded + 1)
+        self._owner_grid = np.empty((0, window.shape[1]), np.intp)
+        self._to_robot = np.empty((2, 2))
+        self._to_cells = np.empty((2, 2))
+        self._cells_per_metre = -1.0 / res  # the sign: rows and columns count down x and y
+        self._cell_shift = np.empty(2)
+        # channel 0 (disks) as flags, so that overlaps show in a cheap count; channels 1-2 the
+        # velocities
+        interior = np.s_[self._pad : -self._pad, self._pad : -self._pad]
+        self._disk_cells = np.zeros(padded * padded, bool)
+        self._disk_interior = self._disk_cells.reshape(padded, padded)[interior]
+        self._ped_padded = np.zeros((2, padded, padded), np.float32)
+        self._ped_padded_flat = self._ped_padded.reshape(2, -1)
+        self._ped_interior = self._ped_padded[(slice(None), *interior)]
 
         # the sensor map's cells, then the spare cell that hits off the map land on
         self._sensor_cells = np.empty(spare + 1, np.float32)
@@ -346,42 +357,59 @@ class ObservationBuilder:
         positions = np.asarray(positions, np.float64).reshape(-1, 2)
         x, y, yaw = pose
         c, s = math.cos(yaw), math.sin(yaw)
-        to_robot = np.array([[c, -s], [s, c]])  # row vectors @ to_robot = rotation by −yaw
+        # row vectors @ to_robot = rotation by −yaw; filled in place, cheaper than a new array
+        to_robot, to_cells, k = self._to_robot, self._to_cells, self._cells_per_metre
+        to_robot[0, 0], to_robot[0, 1], to_robot[1, 0], to_robot[1, 1] = c, -s, s, c
+        to_cells[0, 0], to_cells[0, 1], to_cells[1, 0], to_cells[1, 1] = c * k, -s * k, s * k, c * k
         vel = (
             np.zeros_like(positions)
             if velocities is None
             else np.asarray(velocities, np.float64).reshape(-1, 2) @ to_robot
         )
-        spec = self.spec
-        res, half = spec.resolution, spec.half_extent
+        res, half = self.spec.resolution, self.spec.half_extent
         # Position in cell units (row, col) from the map corner, (half − R(−yaw)(p − t)) / res,
         # as one affine map; far or non-finite tracks are clamped to where their disks can only
         # touch the padding.
-        cell_pos = positions @ (to_robot * (-1.0 / res))
-        cell_pos += ((half + c * x + s * y) / res, (half - s * x + c * y) / res)
+        cell_pos = positions @ to_cells
+        shift = self._cell_shift
+        shift[0], shift[1] = (half + c * x + s * y) / res, (half - s * x + c * y) / res
+        cell_pos += shift
         lo, hi = self._clamp
         np.fmax(np.fmin(cell_pos, hi, out=cell_pos), lo, out=cell_pos)  # NaN -> hi
         own_cell = np.floor(cell_pos)
         # Squared distance (in cells) from each pedestrian to the centres of its window cells.
-        offset = (cell_pos - own_cell - 0.5)[:, :, None] - self._window
-        d2 = np.square(offset, out=offset).sum(axis=1)
-        inside = d2 <= (spec.pedestrian_radius / res) ** 2
-        base = (own_cell @ self._padded_strides).astype(np.intp) + self._padded_origin
+        np.subtract(cell_pos, own_cell, out=cell_pos)
+        cell_pos -= 0.5
+        offset = cell_pos[:, :, None] - self._window
+        np.square(offset, out=offset)
+        d2 = np.add(offset[:, 0], offset[:, 1])
+        inside = d2 <= self._disk_d2
+        base = (own_cell @ self._padded_strides).astype(np.intp)
         cells = (base[:, None] + self._window_flat)[inside]
-        owner = np.nonzero(inside)[0]
-        # A cell inside several disks takes the velocity of the nearest pedestrian (ties: the
-        # first track), whatever the order of the tracks.
-        order = np.lexsort((d2[inside], cells))
-        cells, owner = cells[order], owner[order]
-        first = np.ones(len(cells), bool)
-        np.not_equal(cells[1:], cells[:-1], out=first[1:])
-        cells, owner = cells[first], owner[first]
+        owner = self._owners(len(positions))[inside]
+        disks = self._disk_cells
+        disks.fill(False)
+        disks[cells] = True
+        if np.count_nonzero(disks) < len(cells):
+            # A cell inside several disks takes the velocity of the nearest pedestrian (ties:
+            # the first track), whatever the order of the tracks.
+            order = np.lexsort((d2[inside], cells))
+            cells, owner = cells[order], owner[order]
+            first = np.ones(len(cells), bool)
+            np.not_equal(cells[1:], cells[:-1], out=first[1:])
+            cells, owner = cells[first], owner[first]
         flat = self._ped_padded_flat
         flat.fill(0.0)
-        flat[0, cells] = 1.0
-        flat[1, cells] = vel[owner, 0]  # two plain assignments: faster than one 2-D one
-        flat[2, cells] = vel[owner, 1]
-        np.copyto(self.ped_map[0], self._ped_interior)
+        flat[0, cells] = vel[owner, 0]  # two plain assignments: faster than one 2-D one
+        flat[1, cells] = vel[owner, 1]
+        np.copyto(self.ped_map[0, 0], self._disk_interior)
+        np.copyto(self.ped_map[0, 1:], self._ped_interior)
+
+    def _owners(self, n: int) -> np.ndarray:
+        """[n, K]: the track index of every window cell of n pedestrians (grown on demand)."""
+        if len(self._owner_grid) < n:
+            self._owner_grid = np.repeat(np.arange(2 * n)[:, None], self._window_flat.size, 1)
+        return self._owner_grid[:n]
 
     # -- goal vector --------------------------------------------------------------------------
 
