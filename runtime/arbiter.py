@@ -16,15 +16,41 @@ every control step whether the robot beeps during that step; docs/experiments.md
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
 
+from sli.options.numbers import real
 from sli.runtime.interaction import Interaction, parse_interaction
 from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 
 SLI = parse_interaction("sli")
 MAX_INTERVAL_S = 60.0  # a robot that may beep less than once a minute does not warn anybody
+
+
+def add_beep_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """--beep-threshold, --beep-hysteresis and --beep-interval: the arbiter's settings, the same
+    options on the robot (`sli-runtime`) and in the simulator's evaluation (`sli-eval`)."""
+    parser.add_argument(
+        "--beep-threshold",
+        type=real(0, 1),
+        default=BEEP_THRESHOLD,
+        help="beep probability at which a beep is requested (default %(default)s)",
+    )
+    parser.add_argument(
+        "--beep-hysteresis",
+        type=real(0, 1),
+        default=BEEP_HYSTERESIS,
+        help="the request ends this far below the threshold (default %(default)s)",
+    )
+    parser.add_argument(
+        "--beep-interval",
+        type=real(0, MAX_INTERVAL_S, unit="s"),
+        default=BEEP_INTERVAL_S,
+        metavar="S",
+        help="least time between beep starts (default %(default)s s)",
+    )
 
 
 class BeepArbiter:

@@ -27,7 +27,7 @@ from sli.options.numbers import SEED_MAX, integer, real
 from sli.options.parser import OneLineParser, add_duration_option
 from sli.options.paths import writable_file
 from sli.runtime import config as config_file
-from sli.runtime.arbiter import MAX_INTERVAL_S, BeepArbiter
+from sli.runtime.arbiter import BeepArbiter, add_beep_arguments
 from sli.runtime.goal import DEFAULT_MAX_DISTANCE, GoalError, parse_goal
 from sli.runtime.interaction import parse_interaction
 from sli.runtime.laser import LaserSettings
@@ -47,7 +47,6 @@ from sli.runtime.zenoh_session import (
     open_session,
     options_from_args,
 )
-from sli.spec import BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
 
 if TYPE_CHECKING:  # the laser tracker (scipy) loads only when --pedestrians laser asks for it
     from sli.drivers.laser_pedestrians import LaserPedestrians
@@ -162,19 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="when to beep: sli (the model), sli:D (the model, while somebody is within D m), "
         "fd:D, fdv:D,V or none (default: sli)",
     )
-    nav.add_argument(
-        "--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD, help="beep probability"
-    )
-    nav.add_argument(
-        "--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS, help="below the threshold"
-    )
-    nav.add_argument(
-        "--beep-interval",
-        type=real(0, MAX_INTERVAL_S, unit="s"),
-        default=BEEP_INTERVAL_S,
-        metavar="S",
-        help="least time between beep starts",
-    )
+    add_beep_arguments(nav)
     nav.add_argument(
         "--pedestrians",
         choices=("sim", "laser", "zenoh", "ros2", "none"),

@@ -35,13 +35,13 @@ from pathlib import Path
 from sli.options.numbers import SEED_MAX, integer, real
 from sli.options.parser import OneLineParser
 from sli.options.paths import writable_file
-from sli.runtime.arbiter import MAX_INTERVAL_S
+from sli.runtime.arbiter import add_beep_arguments
 from sli.runtime.interaction import parse_interaction
 from sli.sim.metrics import aggregate, format_table
 from sli.sim.params import SCENARIOS, SimParams, apply_overrides
 from sli.sim.render import ANIMATION_SUFFIXES, render_animation, render_png
 from sli.sim.scenarios import make_world
-from sli.spec import BEEP_DURATION_S, BEEP_HYSTERESIS, BEEP_INTERVAL_S, BEEP_THRESHOLD
+from sli.spec import BEEP_DURATION_S
 from sli.train.cluster import ClusterUnavailable, connect, exit_now
 from sli.train.episode import MAX_BEEP_DURATION_S, BeepSettings
 from sli.train.evaluate import ExpertPolicy, evaluate, results_json, trace_episode, write_json
@@ -97,19 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the episodes on Ray: HOST:PORT of a head, auto, or local (needs the cluster "
         "extra)",
     )
-    p.add_argument(
-        "--beep-threshold", type=real(0, 1), default=BEEP_THRESHOLD, help="default %(default)s"
-    )
-    p.add_argument(
-        "--beep-hysteresis", type=real(0, 1), default=BEEP_HYSTERESIS, help="default %(default)s"
-    )
-    p.add_argument(
-        "--beep-interval",
-        type=real(0, MAX_INTERVAL_S, unit="s"),
-        default=BEEP_INTERVAL_S,
-        metavar="S",
-        help="default %(default)s s",
-    )
+    add_beep_arguments(p)
     p.add_argument(
         "--beep-duration",
         type=real(0, MAX_BEEP_DURATION_S, above=True, unit="s"),
