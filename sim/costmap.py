@@ -49,6 +49,11 @@ class CostToGo:
         grid = np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1)  # [rows=y, cols=x, 2]
         blocked = obstacles.clearance(grid) < inflate
         self.values = self._relax(blocked, self._cell(self.goal))
+        # Each node's value with those of its neighbours at +x, +y and +x+y, by the node's flat
+        # index: a bilinear lookup takes one row instead of four scattered values.
+        v = self.values
+        right, up = np.roll(v, -1, axis=1), np.roll(v, -1, axis=0)
+        self._corners = np.stack([v, right, up, np.roll(up, -1, axis=1)], axis=-1).reshape(-1, 4)
 
     def _cell(self, xy: np.ndarray) -> tuple[int, int]:
         col, row = np.round((xy - self.origin) / self.res).astype(int)
@@ -79,19 +84,22 @@ class CostToGo:
         inner[~finite] = inner[finite].max() + _PLATEAU / self.res
         return inner * self.res
 
-    def value(self, points: np.ndarray) -> np.ndarray:
-        """Path distance (m) from each point [..., 2] to the goal: bilinear on the grid, plus
-        the straight distance to the grid for points beyond it."""
-        points = np.asarray(points, dtype=np.float64)
-        f = (points - self.origin) / self.res
+    def value(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Path distance (m) from each point (x, y) (arrays of one shape) to the goal: bilinear
+        on the grid, plus the straight distance to the grid for points beyond it."""
+        fx0, fy0 = (x - self.origin[0]) / self.res, (y - self.origin[1]) / self.res
         rows, cols = self.values.shape
-        fx = np.clip(f[..., 0], 0.0, cols - 1.0)
-        fy = np.clip(f[..., 1], 0.0, rows - 1.0)
+        fx = np.clip(fx0, 0.0, cols - 1.0)
+        fy = np.clip(fy0, 0.0, rows - 1.0)
         c0 = np.minimum(fx.astype(int), cols - 2)
         r0 = np.minimum(fy.astype(int), rows - 2)
         tx, ty = fx - c0, fy - r0
-        v = self.values
-        top = v[r0, c0] * (1 - tx) + v[r0, c0 + 1] * tx
-        bottom = v[r0 + 1, c0] * (1 - tx) + v[r0 + 1, c0 + 1] * tx
-        beyond = np.sqrt((f[..., 0] - fx) ** 2 + (f[..., 1] - fy) ** 2) * self.res
-        return top * (1 - ty) + bottom * ty + beyond
+        corners = self._corners.take(r0 * cols + c0, axis=0)  # [..., 4]
+        sx = 1 - tx
+        top = corners[..., 0] * sx + corners[..., 1] * tx
+        bottom = corners[..., 2] * sx + corners[..., 3] * tx
+        ex, ey = fx0 - fx, fy0 - fy
+        value = top * (1 - ty) + bottom * ty
+        if ex.any() or ey.any():  # some points lie beyond the grid
+            value += np.sqrt(ex**2 + ey**2) * self.res
+        return value

@@ -21,11 +21,14 @@ on). `ExpertPlanner().act(world) -> (v, ω)` is all it offers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from sli.sim.costmap import GRID_RESOLUTION, CostToGo
+from sli.sim.geometry import norm
+from sli.sim.params import SimParams
 from sli.sim.world import World
 
 FACING_SLACK = 1.5 * GRID_RESOLUTION  # m: what the cost-to-go grid may be off by over 0.5 m
@@ -56,70 +59,120 @@ class ExpertConfig:
     costmap_inflation: float = 0.05  # m beyond the robot radius that the cost-to-go avoids
 
 
+@dataclass(frozen=True)
+class _CommandGrid:
+    """The sampled commands and the bounds of their rate-limited ramps: they depend only on the
+    robot's limits and the config, so they are made once, not every step."""
+
+    v: np.ndarray  # [V] linear speeds
+    w: np.ndarray  # [W] yaw rates
+    cand_v: np.ndarray  # [K = V·W] speed of each command, speed-major
+    cand_w: np.ndarray  # [K] yaw rate of each command
+    v_fall: np.ndarray  # [H] how far the speed can fall by each rollout point's mid-time
+    v_rise: np.ndarray  # [H] and rise
+    w_fall: np.ndarray  # [H] how far the yaw rate can shrink in magnitude
+    w_grow: np.ndarray  # [H] and grow
+    brake_window: np.ndarray  # [K] s: braking time from each speed plus the reaction time
+    no_hits: np.ndarray  # [K] the first-hit index of rollouts that hit nothing: H
+
+    @staticmethod
+    def make(p: SimParams, c: ExpertConfig, mid: np.ndarray) -> _CommandGrid:
+        v = np.linspace(p.v_min, p.v_max, c.v_samples)
+        w = np.linspace(-p.w_max, p.w_max, c.w_samples)
+        cand_v, cand_w = (a.ravel() for a in np.meshgrid(v, w, indexing="ij"))
+        return _CommandGrid(
+            v,
+            w,
+            cand_v,
+            cand_w,
+            v_fall=-p.decel_v * mid,
+            v_rise=p.accel_v * mid,
+            w_fall=p.decel_w * mid,
+            w_grow=p.accel_w * mid,
+            brake_window=cand_v / p.decel_v + c.reaction_time,
+            no_hits=np.full(cand_v.size, len(mid)),
+        )
+
+
 class ExpertPlanner:
     def __init__(self, config: ExpertConfig | None = None):
         self.config = config or ExpertConfig()
         c = self.config
         self._steps = max(1, round(c.horizon / c.rollout_step))
         self._times = c.rollout_step * np.arange(1, self._steps + 1)
+        self._mid = self._times - c.rollout_step / 2.0
+        self._hit_times = np.append(self._times, np.inf)  # indexed by a first hit, H for none
+        self._step_index = np.arange(self._steps)
         # Near-term closeness matters more than what a constant-velocity guess says later.
         weights = np.linspace(1.0, 0.3, self._steps)
         self._weights = weights / weights.sum()
         self._costmap: CostToGo | None = None
         self._costmap_key: tuple | None = None
+        self._grid: _CommandGrid | None = None
+        self._grid_key: tuple | None = None
 
     def act(self, world: World) -> tuple[float, float]:
         """The command (v, ω) for the robot of `world` now."""
         p, c = world.params, self.config
-        vs = np.linspace(p.v_min, p.v_max, c.v_samples)
-        ws = np.linspace(-p.w_max, p.w_max, c.w_samples)
-        cand_v, cand_w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
+        g = self._command_grid(p)
+        cand_v, cand_w = g.cand_v, g.cand_w
         x, y, yaw, v0, w0 = world.robot
-        dt, times = c.rollout_step, self._times
-        mid = times - dt / 2.0
-        v_path = _ramp(v0, cand_v, p.accel_v, p.decel_v, mid)
-        growing = (cand_w * w0 >= 0.0) & (np.abs(cand_w) > abs(w0))
-        w_up = np.where(growing, p.accel_w, p.decel_w)
-        w_path = w0 + np.clip((cand_w - w0)[:, None], -p.decel_w * mid, w_up[:, None] * mid)
-        heading = yaw + np.cumsum(w_path * dt, axis=1)
-        heading_mid = heading - w_path * dt / 2.0
-        px = x + np.cumsum(v_path * np.cos(heading_mid) * dt, axis=1)
-        py = y + np.cumsum(v_path * np.sin(heading_mid) * dt, axis=1)
-        points = np.stack([px, py], axis=-1)  # [K, H, 2]
+        dt, steps, look = c.rollout_step, self._steps, c.heading_lookahead
+        # The speed ramp depends on the sampled speed only and the turn on the yaw rate only:
+        # each is made per sample, [V, H] and [W, H], and the paths [V, W, H] combine them.
+        v_path = v0 + np.clip((g.v - v0)[:, None], g.v_fall, g.v_rise)
+        growing = (g.w * w0 >= 0.0) & (np.abs(g.w) > abs(w0))
+        w_rise = np.where(growing[:, None], g.w_grow, g.w_fall)
+        w_path = w0 + np.clip((g.w - w0)[:, None], -g.w_fall, w_rise)
+        turned = w_path * dt
+        heading = yaw + np.cumsum(turned, axis=1)
+        heading_mid = heading - turned / 2.0
+        # The cost-to-go is looked up once: row 0 holds the rollout points, row 1 the points
+        # `look` ahead of them, and the last column the robot now and the point ahead of it.
+        qx, qy = np.empty((2, cand_v.size * steps + 1)), np.empty((2, cand_v.size * steps + 1))
+        paths = (len(g.v), len(g.w), steps)
+        for q, start, trig in ((qx, x, np.cos), (qy, y, np.sin)):
+            rollout = q[0, :-1].reshape(paths)
+            np.cumsum(v_path[:, None] * trig(heading_mid) * dt, axis=2, out=rollout)
+            rollout += start
+            np.add(rollout, look * trig(heading), out=q[1, :-1].reshape(paths))
+            q[:, -1] = start, start + look * trig(yaw)
+        px, py = qx[0, :-1].reshape(-1, steps), qy[0, :-1].reshape(-1, steps)  # [K, H]
 
-        ped_gap = self._pedestrian_gap(world, points, times)
-        obs_gap = world.obstacles.clearance(points) - p.robot_radius
-        hit_ped = _first(ped_gap < c.ped_margin, self._steps)
-        hit_obs = _first(obs_gap < c.obs_margin, self._steps)
-        safe_until = np.arange(self._steps)[None, :] < np.minimum(hit_ped, hit_obs)[:, None]
+        ped_gap = self._pedestrian_gap(world, px, py, self._times)
+        hit_ped = _first_below(ped_gap, c.ped_margin)
+        if world.obstacles.count:
+            obs_gap = world.obstacles.clearance(np.stack([px, py], axis=-1)) - p.robot_radius
+            hit_obs = _first_below(obs_gap, c.obs_margin)
+            obs_cost = _closeness(obs_gap, c.obs_comfort) @ self._weights
+        else:  # what an infinite clearance comes to: no hit, no cost
+            hit_obs, obs_cost = g.no_hits, 0.0
+        safe_until = self._step_index < np.minimum(hit_ped, hit_obs)[:, None]
 
-        cost_to_go = self._cost_function(world)
-        d0 = float(cost_to_go(world.robot[:2]))
-        d = cost_to_go(points)
+        cost = self._cost_function(world)(qx, qy)
+        facing_all = _facing(cost[0] - cost[1], look)
+        d0, facing_now = cost[0, -1], facing_all[-1]
+        d = cost[0, :-1].reshape(-1, steps)
         best = np.where(safe_until, d, d0).min(axis=1)
         progress = (d0 - best) / (p.v_max * c.horizon)
         # Every rollout that reaches the goal gains the same distance: the sooner, the better.
         arrives = safe_until & (d < p.goal_tolerance)
         reached = arrives.any(axis=1)
-        progress += c.w_arrival * np.where(reached, 1.0 - _first(arrives, 0) / self._steps, 0.0)
+        arrival = 1.0 - np.argmax(arrives, axis=1) / steps
+        progress += c.w_arrival * np.where(reached, arrival, 0.0)
         # How well the robot faces the way to the goal, at its best moment before any hit.
-        look = c.heading_lookahead
-        ahead = points + look * np.stack([np.cos(heading), np.sin(heading)], -1)
-        facing = _facing(d - cost_to_go(ahead), look)
-        now_ahead = world.robot[:2] + look * np.array([np.cos(yaw), np.sin(yaw)])
-        facing_now = _facing(d0 - float(cost_to_go(now_ahead)), look)
+        facing = facing_all[:-1].reshape(-1, steps)
         facing = np.maximum(np.where(safe_until, facing, -np.inf).max(axis=1), facing_now)
         heading_term = np.where(reached, 1.0, facing)
         ped_cost = _closeness(ped_gap, c.ped_comfort) @ self._weights
-        obs_cost = _closeness(obs_gap, c.obs_comfort) @ self._weights
         # A predicted pedestrian hit is bad the sooner it comes, and very bad within
         # `ped_hard_time`; an obstacle hit is very bad if it comes before the robot could still
         # brake for it at a later decision, and harmless beyond.
-        t_ped = np.append(times, np.inf)[hit_ped]
-        t_obs = np.append(times, np.inf)[hit_obs]
-        early_ped = 1.0 - hit_ped / self._steps
+        t_ped = self._hit_times[hit_ped]
+        t_obs = self._hit_times[hit_obs]
+        early_ped = 1.0 - hit_ped / steps
         ped_hit_cost = early_ped**2 + (t_ped <= c.ped_hard_time)
-        brake_window = cand_v / p.decel_v + c.reaction_time
+        brake_window = g.brake_window
         obs_hit_cost = np.where(t_obs <= brake_window, 2.0 - t_obs / brake_window, 0.0)
         score = (
             c.w_progress * progress
@@ -135,11 +188,19 @@ class ExpertPlanner:
     def __call__(self, world: World) -> tuple[float, float]:
         return self.act(world)
 
-    def _cost_function(self, world: World):
-        """Distance-to-goal function for this world: around obstacles if it has any."""
+    def _command_grid(self, p: SimParams) -> _CommandGrid:
+        key = (p.v_min, p.v_max, p.w_max, p.accel_v, p.decel_v, p.accel_w, p.decel_w)
+        if key != self._grid_key:
+            self._grid = _CommandGrid.make(p, self.config, self._mid)
+            self._grid_key = key
+        return self._grid
+
+    def _cost_function(self, world: World) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """Distance-to-goal function of (x, y) for this world: around obstacles if it has any."""
         goal = world.goal
         if world.obstacles.count == 0:
-            return lambda pts: np.linalg.norm(np.asarray(pts) - goal[:2], axis=-1)
+            gx, gy = goal[0], goal[1]
+            return lambda x, y: norm(x - gx, y - gy)
         key = (id(world.obstacles), goal.tobytes())
         if key != self._costmap_key:
             inflate = world.params.robot_radius + self.config.costmap_inflation
@@ -148,29 +209,30 @@ class ExpertPlanner:
         return self._costmap.value
 
     @staticmethod
-    def _pedestrian_gap(world: World, points: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """Clearance [K, H] between the robot's body along each rollout and the nearest
-        pedestrian body predicted at constant velocity."""
+    def _pedestrian_gap(
+        world: World, px: np.ndarray, py: np.ndarray, times: np.ndarray
+    ) -> np.ndarray:
+        """Clearance [K, H] between the robot's body along each rollout (points px, py) and the
+        nearest pedestrian body predicted at constant velocity."""
         act = world.ped_active
         if not act.any():
-            return np.full(points.shape[:2], np.inf)
+            return np.full(px.shape, np.inf)
         pos, vel = world.ped_pos[act], world.ped_vel[act]
-        future = pos[:, None] + vel[:, None] * times[None, :, None]  # [N, H, 2]
         # Pedestrians along the first axis: reducing over it is an elementwise minimum.
-        dx = points[None, :, :, 0] - future[:, None, :, 0]
-        dy = points[None, :, :, 1] - future[:, None, :, 1]
-        nearest = np.sqrt((dx * dx + dy * dy).min(axis=0))
+        dx = px - (pos[:, 0, None] + vel[:, 0, None] * times)[:, None]  # [N, K, H]
+        dy = py - (pos[:, 1, None] + vel[:, 1, None] * times)[:, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        nearest = np.sqrt(dx.min(axis=0))
         return nearest - (world.params.robot_radius + world.params.ped_radius)
 
 
-def _ramp(start: float, targets: np.ndarray, up: float, down: float, t: np.ndarray) -> np.ndarray:
-    """Values [K, H] at times t of ramps from `start` to each target under rate limits."""
-    return start + np.clip((targets - start)[:, None], -down * t, up * t)
-
-
-def _first(flags: np.ndarray, none: int) -> np.ndarray:
-    """Index of the first True per row of `flags` [K, H], or `none` where there is none."""
-    return np.where(flags.any(axis=1), np.argmax(flags, axis=1), none)
+def _first_below(values: np.ndarray, limit: float) -> np.ndarray:
+    """Index of the first entry below `limit` per row of `values` [K, H], or H where none is."""
+    below = np.ones((values.shape[0], values.shape[1] + 1), bool)  # a last column for none
+    np.less(values, limit, out=below[:, :-1])
+    return np.argmax(below, axis=1)
 
 
 def _facing(drop: np.ndarray | float, lookahead: float) -> np.ndarray:
