@@ -32,6 +32,7 @@ from sli.sim.params import SimParams
 from sli.sim.world import World
 
 FACING_SLACK = 1.5 * GRID_RESOLUTION  # m: what the cost-to-go grid may be off by over 0.5 m
+_SLACK = 1e-6  # m, far more than the rounding of a rollout's sums of steps
 
 
 @dataclass(frozen=True)
@@ -139,7 +140,7 @@ class ExpertPlanner:
             q[:, -1] = start, start + look * trig(yaw)
         px, py = qx[0, :-1].reshape(-1, steps), qy[0, :-1].reshape(-1, steps)  # [K, H]
 
-        ped_gap = self._pedestrian_gap(world, px, py, self._times)
+        ped_gap = self._pedestrian_gap(world, px, py)
         hit_ped = _first_below(ped_gap, c.ped_margin)
         if world.obstacles.count:
             obs_gap = world.obstacles.clearance(np.stack([px, py], axis=-1)) - p.robot_radius
@@ -208,24 +209,34 @@ class ExpertPlanner:
             self._costmap_key = key
         return self._costmap.value
 
-    @staticmethod
-    def _pedestrian_gap(
-        world: World, px: np.ndarray, py: np.ndarray, times: np.ndarray
-    ) -> np.ndarray:
+    def _pedestrian_gap(self, world: World, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """Clearance [K, H] between the robot's body along each rollout (points px, py) and the
-        nearest pedestrian body predicted at constant velocity."""
+        nearest pedestrian body predicted at constant velocity.
+
+        A pedestrian who stays farther than the comfort distance from all the robot can reach
+        by each rollout time is left out: where it would be the nearest, the clearance is
+        beyond comfort either way, which costs nothing and is no hit."""
+        p, c, times = world.params, self.config, self._times
         act = world.ped_active
-        if not act.any():
-            return np.full(px.shape, np.inf)
         pos, vel = world.ped_pos[act], world.ped_vel[act]
+        fx = pos[:, 0, None] + vel[:, 0, None] * times  # [N, H]
+        fy = pos[:, 1, None] + vel[:, 1, None] * times
+        x, y, _, v0, _ = world.robot
+        speed = max(abs(v0), abs(p.v_min), abs(p.v_max))
+        bodies = p.robot_radius + p.ped_radius
+        # The slack covers the rounding of the rollouts' sums.
+        within = speed * times + (bodies + max(c.ped_comfort, c.ped_margin) + _SLACK)
+        far = (norm(fx - x, fy - y) >= within).all(axis=1)  # a NaN position is not far
+        if far.all():
+            return np.full(px.shape, np.inf)
+        near = ~far
         # Pedestrians along the first axis: reducing over it is an elementwise minimum.
-        dx = px - (pos[:, 0, None] + vel[:, 0, None] * times)[:, None]  # [N, K, H]
-        dy = py - (pos[:, 1, None] + vel[:, 1, None] * times)[:, None]
+        dx = px - fx[near, None]  # [N, K, H]
+        dy = py - fy[near, None]
         dx *= dx
         dy *= dy
         dx += dy
-        nearest = np.sqrt(dx.min(axis=0))
-        return nearest - (world.params.robot_radius + world.params.ped_radius)
+        return np.sqrt(dx.min(axis=0)) - bodies
 
 
 def _first_below(values: np.ndarray, limit: float) -> np.ndarray:
