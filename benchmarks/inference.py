@@ -7,8 +7,9 @@ Prints median and p99 per engine, the model's MFLOPs per call (multiply-adds cou
 FLOPs, convolutions and fully-connected layers only) and the GFLOP/s the ORT median implies.
 Then the ORT calls under the loop's conditions, against back to back: after streaming 64 MB
 through the caches (what the simulator, the observation builder and the drivers do between two
-inferences) and after sleeping to the next 60 Hz deadline (the loop idles most of each period,
-and whatever runs meanwhile takes the caches).
+inferences), after sleeping to the next 60 Hz deadline (the loop idles most of each period,
+and whatever runs meanwhile takes the caches) and after spinning for a period instead (the same
+wait on a core kept busy by this process, which touches almost no memory).
 The last line is exactly `torch_ms=<median> ort_ms=<median> speedup=<torch/ort>`.
 """
 
@@ -49,10 +50,18 @@ EVICT = np.ones(64 * 2**20 // 8)  # 64 MB, more than the last-level cache
 PERIOD_S = 1 / 60
 
 
+def spin(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
 def time_in_loop_conditions(call: Callable[[], object], runs: int) -> dict[str, np.ndarray]:
-    """Per-call wall time in ms back to back, after evicting the caches, after a sleep."""
+    """Per-call wall time in ms back to back, after evicting the caches, after a sleep, after
+    spinning as long."""
     before = {"back to back": lambda: None, "after 64 MB": EVICT.sum}
     before["after a sleep"] = lambda: time.sleep(PERIOD_S)
+    before["after spinning a period"] = lambda: spin(PERIOD_S)
     times = {name: np.empty(runs) for name in before}
     for i in range(runs):
         for name, prepare in before.items():
