@@ -14,11 +14,9 @@ Last line: expert_ms=<median, 7 × 13> expert_oracle_ms=<median, 4 × 7>
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 
 import numpy as np
-from timing import wall_and_cpu_us
+from timing import pin_to_one_core, wall_and_cpu_us
 
 from sli.sim.expert import ExpertConfig, ExpertPlanner
 from sli.sim.scenarios import make_world
@@ -59,12 +57,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=6, help="seeds per scenario")
     p.add_argument("--passes", type=int, default=3, help="timed passes over all states")
     args = p.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    print(
-        f"{platform.machine()}, {os.cpu_count()} CPUs, pinned to one, load average "
-        f"{os.getloadavg()[0]:.2f}; python {platform.python_version()}, numpy {np.__version__}"
-    )
+    print(pin_to_one_core())
     states = episode_states(args.episodes)
     print(f"{len(states)} states of {2 * args.episodes} episodes, {args.passes} passes")
     medians = {}

@@ -22,8 +22,6 @@ import argparse
 import dataclasses
 import importlib
 import io
-import os
-import platform
 import subprocess
 import sys
 import tarfile
@@ -32,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import pin_to_one_core
 
 from sli.perception import classifier, pipeline
 from sli.sim.params import SimParams
@@ -110,12 +109,7 @@ def main() -> None:
     p.add_argument("--scans", type=int, default=2000)
     p.add_argument("--against", metavar="REV", help="also time this git revision, in turns")
     args = p.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    print(
-        f"{platform.machine()}, {os.cpu_count()} CPUs, pinned to one, load average "
-        f"{os.getloadavg()[0]:.2f}; python {platform.python_version()}, numpy {np.__version__}"
-    )
+    print(pin_to_one_core())
     chains = {"working tree": (pipeline, classifier)}
     with tempfile.TemporaryDirectory() as tmp:
         if args.against:

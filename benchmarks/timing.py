@@ -2,10 +2,23 @@
 
 from __future__ import annotations
 
+import os
+import platform
 import time
 from collections.abc import Callable
 
 import numpy as np
+
+
+def pin_to_one_core() -> str:
+    """Pin this process to the last allowed core; the line that says so and how busy the
+    machine is, for the benchmark's first line."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    return (
+        f"{platform.machine()}, {os.cpu_count()} CPUs, pinned to one, load average "
+        f"{os.getloadavg()[0]:.2f}; python {platform.python_version()}, numpy {np.__version__}"
+    )
 
 
 def wall_and_cpu_us(
