@@ -4,8 +4,8 @@ One core (the process is pinned to one CPU), random scenario (8 pedestrians, 4 o
 scan and tracker report every control step, the robot driven by a cheap go-to-goal controller so
 the figure is the simulator's own cost. Then the CPU time of one PPO environment step with its
 observation (`Env.step` + `Env.observe`, random and circular, random commands), in total and by
-part, then the expert planner's cost per call, then the wall time of
-`sli-eval --episodes 500 --workers 2` (random, expert, no interaction).
+part, then the wall time of `sli-eval --episodes 500 --workers 2` (random, expert, no
+interaction). The expert planner's own cost per call is `benchmarks/expert.py`'s.
 Last line, exactly: steps_per_s=<median over trials>.
 
     .venv/bin/python benchmarks/sim.py [--trials 7] [--steps 1000] [--env-steps 100]
@@ -22,10 +22,9 @@ import sys
 import time
 
 import numpy as np
-from timing import MethodCpuTimer
+from timing import MethodCpuTimer, pin_to_one_core
 
 from sli.runtime.observation import ObservationBuilder
-from sli.sim.expert import ExpertPlanner
 from sli.sim.scenarios import make_world
 from sli.sim.world import World
 from sli.train.envs import Env, EnvConfig
@@ -80,19 +79,6 @@ def env_step_cost(steps: int, n_envs: int = 8) -> dict[str, float]:
     return {label: ns / 1e6 / (steps * n_envs) for label, ns in timer.ns.items()}
 
 
-def expert_cost(calls: int) -> np.ndarray:
-    expert, world = ExpertPlanner(), make_world("random", 0)
-    out = np.empty(calls)
-    for k in range(calls):
-        if world.done:
-            world = make_world("random", k)
-        t0 = time.perf_counter()
-        v, omega = expert.act(world)
-        out[k] = time.perf_counter() - t0
-        world.step(v, omega)
-    return out
-
-
 def eval_time(episodes: int) -> float:
     cmd = [sys.executable, "-m", "sli.train.eval_cli", "--planner", "expert"]
     cmd += ["--scenario", "random", "--episodes", str(episodes), "--workers", "2"]
@@ -108,8 +94,7 @@ def main() -> None:
     p.add_argument("--env-steps", type=int, default=100, help="steps of 8 environments per trial")
     p.add_argument("--eval-episodes", type=int, default=500, help="0 skips the sli-eval timing")
     args = p.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    print(pin_to_one_core())
     sim_trial(100, 999)  # warm-up
     rates, all_durations = [], []
     for trial in range(args.trials):
@@ -131,8 +116,6 @@ def main() -> None:
         f"(trials {min(total):.3f}..{max(total):.3f}, {args.trials} x {8 * args.env_steps} steps)"
     )
     print("  " + ", ".join(f"{label} {ms:.3f}" for label, ms in median.items()))
-    e = expert_cost(500) * 1e6
-    print(f"expert act: median {np.median(e):.0f} us, p99 {np.percentile(e, 99):.0f} us")
     if args.eval_episodes:
         if hasattr(os, "sched_setaffinity"):  # the evaluation gets all CPUs back
             os.sched_setaffinity(0, range(os.cpu_count() or 1))
