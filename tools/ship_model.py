@@ -35,7 +35,8 @@ class Stage:
 STAGES = {
     "imitation": Stage(sl="sl", ppo=False),
     "ppo": Stage(sl="sl", ppo=True),
-    # The final model's SLI was trained again, on the PPO planner's situations.
+    # The final model's SLI was trained again, on the PPO planner's situations (by the last
+    # SLI DAgger round, `sl_ppo{R}`, when the run had R of them).
     "final": Stage(sl="sl_ppo", ppo=True),
 }
 
@@ -44,6 +45,9 @@ def provenance(run: Path, stage: str, policy: Policy, table: Path | None) -> dic
     summary = json.loads((run / "summary.json").read_text())
     config = summary["config"]
     sl, ppo = STAGES[stage].sl, STAGES[stage].ppo
+    rounds = config.get("sli_dagger_rounds", 0)
+    if stage == "final" and rounds:
+        sl = f"{sl}{rounds}"
     doc = {
         "file_sha256": policy.metadata["file_sha256"],
         "stage": stage,

@@ -8,7 +8,10 @@ Per control step of an episode:
   that the oracle labels the situation under (with probability `sli_prob`);
 - the robot executes the driver's command, perturbed with probability `noise_prob` (so the data
   holds recoveries from mistakes), and beeps when the oracle said so, or, on steps the oracle
-  does not label, when the `beep` rule (an `--interaction` value, e.g. "fd:1.0") says so.
+  does not label, when the `beep` rule (an `--interaction` value, e.g. "fd:1.0") says so;
+- or, with `driver_beeps`, the driver's SLI decides every beep through the robot's beep path
+  (`sli.train.episode`, as `sli-eval`), and the oracle only labels: the SLI's own situations,
+  for training it again on them (DAgger for the interaction module).
 
 Training episodes use seeds from `TRAIN_SEED_BASE` up, far from the evaluation seeds (0..).
 Episodes run in worker processes; each episode depends on its seed only.
@@ -34,8 +37,11 @@ from sli.train.processes import Workers, map_ordered
 from sli.train.simobs import SimObserver, encode_sensor_map
 
 TRAIN_SEED_BASE = 1_000_000
-# A driver maps (world, observation arrays) -> command; None drives with the expert.
-Driver = Callable[[World, tuple[np.ndarray, np.ndarray, np.ndarray]], tuple[float, float]]
+# A driver maps (world, observation arrays) -> (v, ω, P(beep) or None); None drives with the
+# expert.
+Driver = Callable[
+    [World, tuple[np.ndarray, np.ndarray, np.ndarray]], tuple[float, float, float | None]
+]
 
 
 @dataclass(frozen=True)
@@ -52,16 +58,23 @@ class CollectConfig:
     # Probability that a whole episode is collected with the rule silent: pedestrians who do not
     # see the robot then walk into it unless the driver dodges, so the expert's labels show how.
     silent_prob: float = 0.0
+    driver_beeps: bool = False  # the driver's SLI beeps (robot's path); the oracle only labels
     oracle: OracleConfig = field(default_factory=OracleConfig)
     params: SimParams = field(default_factory=SimParams)
+
+    def __post_init__(self) -> None:
+        if self.driver_beeps and self.expert_prob > 0:
+            raise ValueError("driver_beeps needs every step driven by the driver (expert_prob 0)")
 
 
 def run_collect_episode(
     scenario: str, seed: int, config: CollectConfig, driver: Driver | None = None
 ) -> tuple[Columns, Columns, str]:
     """(planner samples, SLI label rows, episode outcome) of one episode."""
+    if config.driver_beeps and driver is None:
+        raise ValueError("driver_beeps needs a driver with an SLI")
     world = make_world(scenario, seed, config.params)
-    episode = Episode(world)
+    episode = Episode(world, "sli" if config.driver_beeps else "none")
     expert, observer = ExpertPlanner(), SimObserver()
     oracle = OracleLabeller(config.oracle)
     silent = np.random.default_rng([seed, 11]).random() < config.silent_prob
@@ -83,14 +96,17 @@ def run_collect_episode(
             bc["ped_map"].append(ped)
             bc["goal"].append(obs.goal[0].copy())
             bc["action"].append(np.array(target, np.float32))
+        beep_prob = None
         if driver is None or rng.random() < config.expert_prob:
             command = target
         else:
-            command = driver(world, (obs.sensor_map, obs.ped_map, obs.goal))
-        beep = decide_beep(beep_rule, world, None)
+            v, omega, beep_prob = driver(world, (obs.sensor_map, obs.ped_map, obs.goal))
+            command = (v, omega)
+        beep = None if config.driver_beeps else decide_beep(beep_rule, world, None)
         if rng.random() < config.sli_prob:
             decision = oracle.label(world, command)
-            beep = decision.label == BEEP
+            if not config.driver_beeps:
+                beep = decision.label == BEEP
             sli["ped_map"].append(ped)
             sli["sensor_map"].append(sensor)
             sli["command"].append(np.array(command, np.float32))
@@ -101,7 +117,7 @@ def run_collect_episode(
         if rng.random() < config.noise_prob:
             v = float(np.clip(v + rng.normal(0, config.noise_v), p.v_min, p.v_max))
             omega = float(np.clip(omega + rng.normal(0, config.noise_w), -p.w_max, p.w_max))
-        episode.step(v, omega, beep=beep)
+        episode.step(v, omega, beep_prob, beep=beep)
         step += 1
     code = SCENARIO_CODES.index(scenario)
     bc_cols = _stack(bc)

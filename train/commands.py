@@ -25,6 +25,7 @@ ARCH_CHOICES = ("compact", "paper")
 MAX_PPO_ITERATIONS = 10**6
 MAX_ROUND_EPISODES = 100_000  # per scenario: a round's seeds span at most 100,000 (pipeline.py)
 MAX_DAGGER_ROUNDS = 6  # a seventh round would reach the PPO seeds (pipeline.py checks it)
+MAX_SLI_DAGGER_ROUNDS = 10  # each round costs about as much as the relabel stage and an SL
 MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
 MAX_EXPERT_COEF = 1000.0  # the expert term that much above PPO's own is imitation alone
 MAX_SITUATIONS = 10**6  # label render: far more PNGs than anybody reviews
@@ -101,6 +102,14 @@ def _add_all(sub) -> None:
         "--dagger-rounds", type=integer(0, MAX_DAGGER_ROUNDS), help="DAgger rounds (default 6)"
     )
     p.add_argument(
+        "--sli-dagger-rounds",
+        type=integer(0, MAX_SLI_DAGGER_ROUNDS),
+        metavar="R",
+        help="after PPO, train the SLI again in R rounds on the situations it meets beeping in "
+        "the loop, labelled by the oracle, instead of once on oracle-beeping episodes "
+        "(default 0)",
+    )
+    p.add_argument(
         "--start",
         type=Path,
         metavar="CHECKPOINT",
@@ -131,7 +140,11 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
     if args.ppo_expert_coef is not None:
         ppo = dataclasses.replace(ppo, expert_coef=args.ppo_expert_coef)
     config = dataclasses.replace(config, ppo=ppo)
-    sizes = {"collect_episodes": args.collect_episodes, "dagger_rounds": args.dagger_rounds}
+    sizes = {
+        "collect_episodes": args.collect_episodes,
+        "dagger_rounds": args.dagger_rounds,
+        "sli_dagger_rounds": args.sli_dagger_rounds,
+    }
     config = dataclasses.replace(config, **{k: v for k, v in sizes.items() if v is not None})
     if args.start is not None:
         from sli.models import CheckpointError, load_checkpoint

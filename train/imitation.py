@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sli.models import PlanningConfig, PlanningNet
+from sli.models import InteractionConfig, InteractionNet, PlanningConfig, PlanningNet
 from sli.sim.world import World
 from sli.train.arrays import Columns, length
 from sli.train.batches import (
@@ -108,25 +108,39 @@ def train_bc(
 
 
 class PlannerDriver:
-    """Picklable factory: builds the planner from its weights inside a worker process."""
+    """Picklable factory: builds the planner (and, when given, the SLI beside it) from their
+    weights inside a worker process. The built driver returns (v, ω, P(beep) or None)."""
 
-    def __init__(self, planner: PlanningNet):
-        buffer = io.BytesIO()
-        torch.save(planner.state_dict(), buffer)
-        self.weights = buffer.getvalue()
-        self.config = planner.config.to_dict()
+    def __init__(self, planner: PlanningNet, interaction: InteractionNet | None = None):
+        self.planner = _state_bytes(planner), planner.config.to_dict()
+        self.interaction = None
+        if interaction is not None:
+            self.interaction = _state_bytes(interaction), interaction.config.to_dict()
 
-    def __call__(self) -> Callable[[World, tuple], tuple[float, float]]:
+    def __call__(self) -> Callable[[World, tuple], tuple[float, float, float | None]]:
         torch.set_num_threads(1)
-        planner = PlanningNet(PlanningConfig.from_dict(self.config))
-        state = torch.load(io.BytesIO(self.weights), weights_only=True)
-        planner.load_state_dict(state)
-        planner.eval()
+        planner = _net(PlanningNet(PlanningConfig.from_dict(self.planner[1])), self.planner[0])
+        sli = None
+        if self.interaction is not None:
+            config = InteractionConfig.from_dict(self.interaction[1])
+            sli = _net(InteractionNet(config), self.interaction[0])
 
         @torch.no_grad()
-        def drive(world: World, obs: tuple) -> tuple[float, float]:
+        def drive(world: World, obs: tuple) -> tuple[float, float, float | None]:
             sensor, ped, goal = (torch.from_numpy(a) for a in obs)
-            a = planner.action_mean(sensor, ped, goal)[0]
-            return float(a[0]), float(a[1])
+            a = planner.action_mean(sensor, ped, goal)
+            p = None if sli is None else float(sli.beep_probability(ped, a)[0, 0])
+            return float(a[0, 0]), float(a[0, 1]), p
 
         return drive
+
+
+def _state_bytes(net: torch.nn.Module) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(net.state_dict(), buffer)
+    return buffer.getvalue()
+
+
+def _net(net: torch.nn.Module, weights: bytes):
+    net.load_state_dict(torch.load(io.BytesIO(weights), weights_only=True))
+    return net.eval()

@@ -16,7 +16,14 @@ interrupted run continues where it stopped):
 8. relabel  data/labels_ppo.npz           SLI situations again, from episodes driven by the PPO
                                           planner, labelled under its commands
 9. sl_ppo   ckpt/final.pt, sl_ppo_metrics.json   a new SLI trained on them, beside the PPO planner
-10. export_final  model_final.onnx        sli-export of the PPO planner + that SLI
+   or, with `sli_dagger_rounds` R > 0, DAgger for the SLI instead, rounds r = 1..R:
+   relabel{r}  data/labels_ppo{r}.npz     situations from episodes where the PPO planner drives
+                                          and the previous round's SLI (round 1: the one PPO
+                                          trained beside) beeps on the robot's beep path, the
+                                          oracle labelling only
+   sl_ppo{r}   ckpt/sli{r}.pt (round R: ckpt/final.pt), sl_ppo{r}_metrics.json   a new SLI
+                                          trained on labels_ppo.npz and rounds 1..r
+10. export_final  model_final.onnx        sli-export of the PPO planner + the last SLI
 
 With `start` (`sli-train all --start CHECKPOINT`), the DAgger rounds continue that checkpoint's
 planner instead of behaviour cloning a new one (stage `start` writes it as ckpt/bc.pt), and its
@@ -57,6 +64,8 @@ ROUND_SEED_STRIDE = 100_000
 LABEL_SEED_BASE = TRAIN_SEED_BASE + 900_000
 # The relabel stage's situations, driven by the PPO planner, come from seeds of their own.
 RELABEL_SEED_BASE = LABEL_SEED_BASE + 50_000
+# Model choices are measured on episodes from here up; no training episode may reach them.
+VALIDATION_SEED_BASE = 2_000_000
 
 
 PIPELINE_EXPERT_COEF = 2.0
@@ -87,6 +96,8 @@ class PipelineConfig:
     # not to lose SLI success (MODEL_CARD.md, "PPO with an expert term").
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(expert_coef=PIPELINE_EXPERT_COEF))
     start: str | None = None  # a checkpoint whose planner DAgger continues, keeping its SLI
+    # DAgger rounds for the SLI after PPO: it beeps in the loop, the oracle labels what it meets.
+    sli_dagger_rounds: int = 0
 
     def __post_init__(self) -> None:
         # Every stage must see episodes of its own: a round whose seeds ran into the PPO or
@@ -102,6 +113,11 @@ class PipelineConfig:
             raise ValueError(
                 f"{MAX_LABEL_BATCHES} label batches of {self.label_episodes} episodes reach "
                 f"into the relabel seeds ({RELABEL_SEED_BASE}+)"
+            )
+        if _relabel_seed_base(self.sli_dagger_rounds + 1, self) > VALIDATION_SEED_BASE:
+            raise ValueError(
+                f"{self.sli_dagger_rounds} SLI DAgger rounds reach into the validation seeds "
+                f"({VALIDATION_SEED_BASE}+)"
             )
         if self.ppo.env.seed_end > LABEL_SEED_BASE:
             raise ValueError(
@@ -134,6 +150,8 @@ class SLStage:
     checkpoint: str
     metrics: str
     seed_base: int
+    trains_on: tuple[str, ...] = ()  # label files of earlier stages the SLI also learns from
+    sli_beeps: bool = False  # the situations' episodes beep by the driver checkpoint's SLI
 
 
 def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
@@ -193,7 +211,31 @@ def run_pipeline(out: Path, config: PipelineConfig, command: str) -> dict:
     ppo = out / "ckpt/ppo.pt"
     final = SLStage("labels_ppo.npz", "final.pt", "sl_ppo_metrics.json", RELABEL_SEED_BASE)
     stage("relabel", out / "data/labels_ppo.npz", lambda: _labels(out, ppo, final, config))
-    stage("sl_ppo", out / "ckpt/final.pt", lambda: _sl(out, ppo, final, config, command))
+    rounds = config.sli_dagger_rounds
+    if rounds == 0:
+        stage("sl_ppo", out / "ckpt/final.pt", lambda: _sl(out, ppo, final, config, command))
+    driver, files = ppo, [final.labels]
+    for r in range(1, rounds + 1):
+        sl_round = SLStage(
+            f"labels_ppo{r}.npz",
+            "final.pt" if r == rounds else f"sli{r}.pt",
+            f"sl_ppo{r}_metrics.json",
+            _relabel_seed_base(r, config),
+            trains_on=tuple(files),
+            sli_beeps=True,
+        )
+        stage(
+            f"relabel{r}",
+            out / "data" / sl_round.labels,
+            lambda d=driver, s=sl_round: _labels(out, d, s, config),
+        )
+        stage(
+            f"sl_ppo{r}",
+            out / "ckpt" / sl_round.checkpoint,
+            lambda s=sl_round: _sl(out, ppo, s, config, command),
+        )
+        driver = out / "ckpt" / sl_round.checkpoint
+        files.append(sl_round.labels)
     export("export_final", "final")
     return summary
 
@@ -261,9 +303,17 @@ def _dagger(
     return {**result, "loss": losses}
 
 
-def _labels(out: Path, planner_ckpt: Path, sl_stage: SLStage, config: PipelineConfig) -> dict:
-    cfg = CollectConfig(sli_prob=config.label_prob, bc_stride=10**9)
-    driver = PlannerDriver(load_checkpoint(planner_ckpt).planner)
+def _relabel_seed_base(r: int, config: PipelineConfig) -> int:
+    """The first episode seed of SLI DAgger round r (0: the relabel stage)."""
+    return RELABEL_SEED_BASE + r * MAX_LABEL_BATCHES * config.label_episodes
+
+
+def _labels(out: Path, driver_ckpt: Path, sl_stage: SLStage, config: PipelineConfig) -> dict:
+    cfg = CollectConfig(
+        sli_prob=config.label_prob, bc_stride=10**9, driver_beeps=sl_stage.sli_beeps
+    )
+    ckpt = load_checkpoint(driver_ckpt)
+    driver = PlannerDriver(ckpt.planner, ckpt.interaction if sl_stage.sli_beeps else None)
     batches, outcomes, n, episodes = [], [], 0, 0
     # Episodes that end early (a collision) hold fewer situations: batches of label_episodes
     # per scenario run until there are sl_samples.
@@ -296,7 +346,8 @@ def _labels(out: Path, planner_ckpt: Path, sl_stage: SLStage, config: PipelineCo
 def _sl(
     out: Path, planner_ckpt: Path, sl_stage: SLStage, config: PipelineConfig, command: str
 ) -> dict:
-    labels = load_labels(out / "data" / sl_stage.labels)
+    files = (*sl_stage.trains_on, sl_stage.labels)
+    labels = arrays.concat([load_labels(out / "data" / name) for name in files])
     balance = class_balance(labels)
     train, test = split_by_episode(labels, config.sl.held_out, config.seed)
     fit, validation = split_by_episode(train, config.sl.validation, config.seed + 1)
@@ -320,7 +371,7 @@ def _sl(
         "first_loss": losses[0],
     }
     log(f"sl held-out: {metrics['test']}")
-    _write_json(out / sl_stage.metrics, {"balance": balance, **metrics})
+    _write_json(out / sl_stage.metrics, {"balance": balance, "labels": files, **metrics})
     flat = {f"sli_test_{k}": float(v) for k, v in metrics["test"].items()}
     save_checkpoint(
         out / "ckpt" / sl_stage.checkpoint,

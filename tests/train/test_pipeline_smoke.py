@@ -18,6 +18,7 @@ from locations import ROOT
 from sli.models import load_checkpoint
 from sli.runtime.policy import Policy
 from sli.train.envs import EnvConfig
+from sli.train.labels import load_labels
 from sli.train.pipeline import LABEL_SEED_BASE, PipelineConfig
 from sli.train.ppo import PPOConfig
 
@@ -69,9 +70,14 @@ def _ship(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
 
 
-def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
-    out = tmp_path / "run"
-    first = _train(out)
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("smoke") / "run"
+    return out, _train(out)
+
+
+def test_smoke_pipeline_runs_every_stage_resumes_and_ships(smoke_run, tmp_path):
+    out, first = smoke_run
     assert first.returncode == 0, first.stderr[-3000:]
     assert [p for p in OUTPUTS if not (out / p).is_file()] == []
     summary = json.loads((out / "summary.json").read_text())
@@ -100,6 +106,40 @@ def test_smoke_pipeline_runs_every_stage_resumes_and_ships(tmp_path):
     with open(out / "ppo_log.csv", newline="") as f:
         wall = sum(float(row["wall_s"]) for row in csv.DictReader(f))
     assert doc["stages_seconds"]["ppo"] == round(wall, 1) > 0
+
+
+def test_sli_dagger_rounds_train_the_sli_again_on_the_situations_it_beeps_in(smoke_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(smoke_run[0], out)
+    for name in ("ckpt/final.pt", "sl_ppo_metrics.json", "model_final.onnx"):
+        (out / name).unlink()
+    done = _train(out, "--sli-dagger-rounds", "2")
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    lines = done.stderr.splitlines()
+    ran = [line.split("]")[1].strip("[ ") for line in lines if line.endswith("] starting")]
+    assert ran == ["relabel1", "sl_ppo1", "relabel2", "sl_ppo2", "export_final"]
+    last = json.loads((out / "sl_ppo2_metrics.json").read_text())
+    assert last["labels"] == ["labels_ppo.npz", "labels_ppo1.npz", "labels_ppo2.npz"]
+    sizes = [len(load_labels(out / "data" / name)["label"]) for name in last["labels"]]
+    assert last["balance"]["samples"] == sum(sizes) > sizes[0]
+    # round 2's episodes beeped by round 1's SLI; the final one is a new SLI beside PPO's planner
+    ppo, one, final = (load_checkpoint(out / f"ckpt/{n}.pt") for n in ("ppo", "sli1", "final"))
+    assert _same(final.planner, ppo.planner) and _same(one.planner, ppo.planner)
+    assert not _same(final.interaction, one.interaction)
+    assert summary["relabel2"]["episodes"] > 0
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    assert _ship(str(out), "--stage", "final", "--into", str(shipped)).returncode == 0
+    doc = json.loads((shipped / "default.json").read_text())
+    assert doc["sl_held_out"] == summary["sl_ppo2"]["test"]
+    assert doc["label_balance"]["samples"] == sum(sizes)
+
+
+def test_sli_dagger_rounds_may_not_reach_the_validation_seeds():
+    assert PipelineConfig(sli_dagger_rounds=124).sli_dagger_rounds == 124
+    with pytest.raises(ValueError, match=r"125 SLI DAgger rounds reach into the validation"):
+        PipelineConfig(sli_dagger_rounds=125)
 
 
 def test_a_start_checkpoint_is_continued_by_dagger_and_keeps_its_sli(tmp_path):

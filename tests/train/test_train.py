@@ -12,9 +12,12 @@ import torch
 from sli.models import BEEP_CLASS, build_networks
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
+from sli.sim.world import World
+from sli.spec import BEEP_DURATION_S
+from sli.train import collect as collect_module
 from sli.train.batches import mirror_action, mirror_goal, mirror_maps
 from sli.train.collect import CollectConfig, collect, run_collect_episode
-from sli.train.imitation import BCConfig, train_bc
+from sli.train.imitation import BCConfig, PlannerDriver, train_bc
 from sli.train.simobs import SimObserver, decode_sensor_map, encode_sensor_map
 from sli.train.sl import (
     SLConfig,
@@ -157,3 +160,42 @@ def test_collection_beeps_by_its_rule_and_the_rule_keeps_people_off_the_robot():
     assert beeping.count("ped_collision") < silent.count("ped_collision")
     with pytest.raises(ValueError):
         run_collect_episode("random", 0, CollectConfig(beep="loud"))
+
+
+def test_with_driver_beeps_the_drivers_sli_decides_every_beep_on_the_robots_path(monkeypatch):
+    episode_worlds: list[World] = []
+    starts: list[float] = []  # beeps started on the episode's world (not the oracle's copies)
+    start_beep = World.start_beep
+
+    def made(*args) -> World:
+        episode_worlds.append(make_world(*args))
+        return episode_worlds[-1]
+
+    def counted(world: World, duration_s: float) -> None:
+        if world is episode_worlds[-1]:
+            starts.append(duration_s)
+        start_beep(world, duration_s)
+
+    monkeypatch.setattr(collect_module, "make_world", made)
+    monkeypatch.setattr(World, "start_beep", counted)
+    planner, sli = build_networks("compact", 0)
+    config = CollectConfig(params=SHORT, sli_prob=1.0, bc_stride=10**9, driver_beeps=True)
+
+    def run(beep_logit: float) -> tuple[int, int]:
+        with torch.no_grad():
+            sli.out.weight.zero_()
+            sli.out.bias.zero_()
+            sli.out.bias[BEEP_CLASS] = beep_logit
+        starts.clear()
+        drive = PlannerDriver(planner, sli)()
+        _, labels, _ = run_collect_episode("random", 1_000_002, config, drive)
+        return len(starts), int(labels["label"].sum())
+
+    quiet_starts, quiet_beep_labels = run(-30.0)
+    assert quiet_starts == 0 and quiet_beep_labels > 0  # the oracle labels, it does not beep
+    loud_starts, _ = run(30.0)
+    assert loud_starts > 0 and set(starts) == {BEEP_DURATION_S}  # the arbiter's beeps
+    with pytest.raises(ValueError, match="driver"):
+        run_collect_episode("circular", 1_000_000, config)
+    with pytest.raises(ValueError, match="expert_prob"):
+        CollectConfig(driver_beeps=True, expert_prob=0.2)

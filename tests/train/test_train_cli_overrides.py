@@ -23,17 +23,20 @@ def configs(monkeypatch):
 def test_the_defaults_reach_the_pipeline_unchanged(tmp_path, configs):
     assert cli.main(["all", "--out", str(tmp_path / "run")]) == 0
     assert configs[0].ppo == PipelineConfig().ppo
-    assert (configs[0].collect_episodes, configs[0].dagger_rounds, configs[0].start) == (
+    config = configs[0]
+    assert (config.collect_episodes, config.dagger_rounds, config.sli_dagger_rounds) == (
         PipelineConfig().collect_episodes,
         PipelineConfig().dagger_rounds,
-        None,
+        0,
     )
+    assert config.start is None
 
 
 def test_imitation_sizes_reach_the_config(tmp_path, configs):
     argv = ["all", "--out", str(tmp_path / "run"), "--collect-episodes", "50"]
-    assert cli.main([*argv, "--dagger-rounds", "3"]) == 0
+    assert cli.main([*argv, "--dagger-rounds", "3", "--sli-dagger-rounds", "2"]) == 0
     assert (configs[0].collect_episodes, configs[0].dagger_rounds) == (50, 3)
+    assert configs[0].sli_dagger_rounds == 2
     assert configs[0].dagger_episodes == PipelineConfig().dagger_episodes
 
 
