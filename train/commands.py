@@ -25,6 +25,7 @@ ARCH_CHOICES = ("compact", "paper")
 MAX_PPO_ITERATIONS = 10**6
 MAX_ROUND_EPISODES = 100_000  # per scenario: a round's seeds span at most 100,000 (pipeline.py)
 MAX_DAGGER_ROUNDS = 6  # a seventh round would reach the PPO seeds (pipeline.py checks it)
+MAX_ORACLE_WAIT_STEPS = 24  # one step short of the oracle's 25-step horizon
 MAX_SLI_DAGGER_ROUNDS = 10  # each round costs about as much as the relabel stage and an SL
 MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
 MAX_EXPERT_COEF = 1000.0  # the expert term that much above PPO's own is imitation alone
@@ -110,6 +111,13 @@ def _add_all(sub) -> None:
         "(default 0)",
     )
     p.add_argument(
+        "--oracle-wait-steps",
+        type=integer(1, MAX_ORACLE_WAIT_STEPS),
+        metavar="K",
+        help="label a situation 'beep' only when the beep cannot wait K control steps (the "
+        "oracle's quiet rollout beeps after K steps instead of never)",
+    )
+    p.add_argument(
         "--start",
         type=Path,
         metavar="CHECKPOINT",
@@ -146,6 +154,9 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
         "sli_dagger_rounds": args.sli_dagger_rounds,
     }
     config = dataclasses.replace(config, **{k: v for k, v in sizes.items() if v is not None})
+    if args.oracle_wait_steps is not None:
+        oracle = dataclasses.replace(config.oracle, wait_steps=args.oracle_wait_steps)
+        config = dataclasses.replace(config, oracle=oracle)
     if args.start is not None:
         from sli.models import CheckpointError, load_checkpoint
 

@@ -59,6 +59,13 @@ class OracleConfig:
     # The rollouts' planner: the privileged expert on a coarser command grid (cheaper per step).
     rollout_v_samples: int = 4
     rollout_w_samples: int = 7
+    # None: rollout B never beeps (does a beep help at all?). k: B stays quiet for k steps and
+    # then beeps like A (does the beep have to start now, or can it wait k steps?).
+    wait_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.wait_steps is not None and not 0 < self.wait_steps < self.horizon_steps:
+            raise ValueError(f"wait_steps must be in 1..{self.horizon_steps - 1} or None")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -97,8 +104,8 @@ class OracleLabeller:
             d = math.inf
         if d >= world.params.beep_radius:  # as `ervo_push`: pushed only when strictly closer
             return OracleLabel(NO_BEEP, REASON_FAR, None, None)
-        beep = self._rollout(world, command, beep=True)
-        quiet = self._rollout(world, command, beep=False)
+        beep = self._rollout(world, command, quiet_steps=0)
+        quiet = self._rollout(world, command, self.config.wait_steps)
         c = self.config
         if quiet.collided and not beep.collided:
             return OracleLabel(BEEP, REASON_COLLISION, beep, quiet)
@@ -108,7 +115,10 @@ class OracleLabeller:
             return OracleLabel(BEEP, REASON_FREEZE, beep, quiet)
         return OracleLabel(NO_BEEP, REASON_NO_EFFECT, beep, quiet)
 
-    def _rollout(self, world: World, command: tuple[float, float], beep: bool) -> Rollout:
+    def _rollout(
+        self, world: World, command: tuple[float, float], quiet_steps: int | None
+    ) -> Rollout:
+        """The horizon without a beep for `quiet_steps` steps (None: all), beeping after."""
         episode = Episode(world.copy())
         sim = episode.world
         start = _goal_distance(sim)
@@ -117,7 +127,7 @@ class OracleLabeller:
             if sim.done:
                 break
             v, omega = command if k == 0 else self.driver(sim)
-            episode.step(v, omega, beep=beep)
+            episode.step(v, omega, beep=quiet_steps is not None and k >= quiet_steps)
         if sim.outcome == PED_COLLISION and world.outcome is None:
             collided = True
         end = 0.0 if sim.outcome == SUCCESS else _goal_distance(sim)

@@ -51,6 +51,7 @@ from sli.train import arrays
 from sli.train.collect import TRAIN_SEED_BASE, CollectConfig, collect, episode_jobs
 from sli.train.imitation import BCConfig, PlannerDriver, train_bc
 from sli.train.labels import class_balance, load_labels, save_labels
+from sli.train.oracle import OracleConfig
 from sli.train.ppo import PPOConfig, train_ppo
 from sli.train.processes import Workers
 from sli.train.progress import Progress, log
@@ -98,6 +99,7 @@ class PipelineConfig:
     start: str | None = None  # a checkpoint whose planner DAgger continues, keeping its SLI
     # DAgger rounds for the SLI after PPO: it beeps in the loop, the oracle labels what it meets.
     sli_dagger_rounds: int = 0
+    oracle: OracleConfig = field(default_factory=OracleConfig)  # the SLI's labeller
 
     def __post_init__(self) -> None:
         # Every stage must see episodes of its own: a round whose seeds ran into the PPO or
@@ -310,7 +312,10 @@ def _relabel_seed_base(r: int, config: PipelineConfig) -> int:
 
 def _labels(out: Path, driver_ckpt: Path, sl_stage: SLStage, config: PipelineConfig) -> dict:
     cfg = CollectConfig(
-        sli_prob=config.label_prob, bc_stride=10**9, driver_beeps=sl_stage.sli_beeps
+        sli_prob=config.label_prob,
+        bc_stride=10**9,
+        driver_beeps=sl_stage.sli_beeps,
+        oracle=config.oracle,
     )
     ckpt = load_checkpoint(driver_ckpt)
     driver = PlannerDriver(ckpt.planner, ckpt.interaction if sl_stage.sli_beeps else None)

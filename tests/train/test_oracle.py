@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from sli.sim.params import SimParams
 from sli.sim.scenarios import make_world
@@ -107,3 +108,20 @@ def test_pedestrian_behind_the_robot_is_no_beep():
     decision = OracleLabeller(driver=cautious_straight).label(world, (0.5, 0.0))
     assert decision.label == NO_BEEP and decision.reason == REASON_NO_EFFECT
     assert abs(decision.with_beep.progress - decision.without_beep.progress) < 0.05
+
+
+def test_with_wait_steps_a_beep_is_needed_only_when_it_cannot_wait():
+    # They meet after about 0.6 s: a beep starting 0.2 s from now still holds the walker back,
+    # one starting after 0.8 s comes too late.
+    def label(wait_steps: int):
+        config = OracleConfig(horizon_steps=12, wait_steps=wait_steps)
+        labeller = OracleLabeller(config, driver=lambda w: (0.0, 0.0))
+        return labeller.label(walker_towards_a_stopped_robot(0.95), (0.0, 0.0))
+
+    early, late = label(2), label(8)
+    assert early.label == NO_BEEP and early.reason == REASON_NO_EFFECT
+    assert not early.without_beep.collided
+    assert late.label == BEEP and late.reason == REASON_COLLISION
+    for bad in (0, 12):
+        with pytest.raises(ValueError, match="wait_steps"):
+            OracleConfig(horizon_steps=12, wait_steps=bad)
