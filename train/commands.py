@@ -26,6 +26,7 @@ MAX_PPO_ITERATIONS = 10**6
 MAX_ROUND_EPISODES = 100_000  # per scenario: a round's seeds span at most 100,000 (pipeline.py)
 MAX_DAGGER_ROUNDS = 6  # a seventh round would reach the PPO seeds (pipeline.py checks it)
 MAX_ORACLE_WAIT_STEPS = 24  # one step short of the oracle's 25-step horizon
+MAX_SL_SAMPLES = 40_000  # what the label stages' 4 batches of 200 episodes hold at most
 MAX_SLI_DAGGER_ROUNDS = 10  # each round costs about as much as the relabel stage and an SL
 MAX_SILENT_EVERY = 1000  # past the number of environments, only the first is silent
 MAX_EXPERT_COEF = 1000.0  # the expert term that much above PPO's own is imitation alone
@@ -111,11 +112,17 @@ def _add_all(sub) -> None:
         "(default 0)",
     )
     p.add_argument(
+        "--sl-samples",
+        type=integer(100, MAX_SL_SAMPLES),
+        metavar="N",
+        help="oracle-labelled situations per SLI training (default 10000)",
+    )
+    p.add_argument(
         "--oracle-wait-steps",
         type=integer(1, MAX_ORACLE_WAIT_STEPS),
         metavar="K",
         help="label a situation 'beep' only when the beep cannot wait K control steps (the "
-        "oracle's quiet rollout beeps after K steps instead of never)",
+        "oracle's quiet rollout beeps after K steps; default 3)",
     )
     p.add_argument(
         "--start",
@@ -152,6 +159,7 @@ def _run_all(args: argparse.Namespace, command: str) -> None:
         "collect_episodes": args.collect_episodes,
         "dagger_rounds": args.dagger_rounds,
         "sli_dagger_rounds": args.sli_dagger_rounds,
+        "sl_samples": args.sl_samples,
     }
     config = dataclasses.replace(config, **{k: v for k, v in sizes.items() if v is not None})
     if args.oracle_wait_steps is not None:

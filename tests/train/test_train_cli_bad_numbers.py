@@ -36,6 +36,7 @@ def test_init_takes_the_largest_seed(tmp_path, capsys):
         ["all", "--out", "run", "--dagger-rounds", "7"],
         ["all", "--out", "run", "--sli-dagger-rounds", "11"],
         ["all", "--out", "run", "--oracle-wait-steps", "0"],
+        ["all", "--out", "run", "--sl-samples", "99"],
         ["all", "--out", "run", "--oracle-wait-steps", "25"],
         ["all", "--out", "run", "--collect-episodes", "0"],
         ["label", "render", "labels.npz", "--out", "review", "--count", "0"],

@@ -34,10 +34,11 @@ def test_the_defaults_reach_the_pipeline_unchanged(tmp_path, configs):
 
 def test_imitation_sizes_reach_the_config(tmp_path, configs):
     argv = ["all", "--out", str(tmp_path / "run"), "--collect-episodes", "50"]
-    more = ["--dagger-rounds", "3", "--sli-dagger-rounds", "2", "--oracle-wait-steps", "3"]
-    assert cli.main([*argv, *more]) == 0
+    more = ["--dagger-rounds", "3", "--sli-dagger-rounds", "2", "--oracle-wait-steps", "5"]
+    assert cli.main([*argv, *more, "--sl-samples", "20000"]) == 0
+    assert configs[0].sl_samples == 20_000
     assert (configs[0].collect_episodes, configs[0].dagger_rounds) == (50, 3)
-    assert (configs[0].sli_dagger_rounds, configs[0].oracle.wait_steps) == (2, 3)
+    assert (configs[0].sli_dagger_rounds, configs[0].oracle.wait_steps) == (2, 5)
     assert configs[0].oracle.horizon_steps == PipelineConfig().oracle.horizon_steps
     assert configs[0].dagger_episodes == PipelineConfig().dagger_episodes
 
