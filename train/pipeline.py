@@ -70,6 +70,10 @@ VALIDATION_SEED_BASE = 2_000_000
 
 
 PIPELINE_EXPERT_COEF = 2.0
+# The SLI's labels ask for a beep only where it cannot wait 3 control steps: an SLI trained on
+# them beeps less and succeeds more than on the oracle's default (MODEL_CARD.md, "Labels that
+# wait").
+PIPELINE_ORACLE_WAIT_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -99,7 +103,9 @@ class PipelineConfig:
     start: str | None = None  # a checkpoint whose planner DAgger continues, keeping its SLI
     # DAgger rounds for the SLI after PPO: it beeps in the loop, the oracle labels what it meets.
     sli_dagger_rounds: int = 0
-    oracle: OracleConfig = field(default_factory=OracleConfig)  # the SLI's labeller
+    oracle: OracleConfig = field(  # the SLI's labeller
+        default_factory=lambda: OracleConfig(wait_steps=PIPELINE_ORACLE_WAIT_STEPS)
+    )
 
     def __post_init__(self) -> None:
         # Every stage must see episodes of its own: a round whose seeds ran into the PPO or
