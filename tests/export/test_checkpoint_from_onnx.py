@@ -1,6 +1,7 @@
 """`tools/checkpoint_from_onnx.py` reads an exported model back into a checkpoint that gives
-the model's outputs: the bundled model (whose SLI predates the distance channel) and a fresh
-export; what it cannot read back faithfully it refuses in one line, writing nothing."""
+the model's outputs: the bundled model, an earlier bundled model (whose SLI predates the
+distance channel) and a fresh export; what it cannot read back faithfully it refuses in one
+line, writing nothing."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from sli.models import load_checkpoint
 
 TOOL = ROOT / "tools" / "checkpoint_from_onnx.py"
 BUNDLED = ROOT / "runtime" / "models" / "default.onnx"
+THREE_CHANNEL = ROOT / "tests" / "data" / "models" / "previous_default_3ch.onnx"
 
 
 def read_back(model: Path, out: Path) -> subprocess.CompletedProcess:
@@ -31,19 +33,25 @@ def read_back(model: Path, out: Path) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
 
 
-def test_the_bundled_model_reads_back_to_its_own_outputs(tmp_path):
-    out = tmp_path / "bundled.pt"
-    done = read_back(BUNDLED, out)
+@pytest.mark.parametrize(
+    ("model", "distance_weights"),
+    [(BUNDLED, "learned"), (THREE_CHANNEL, "zero")],
+    ids=["bundled", "three-channel SLI"],
+)
+def test_a_shipped_model_reads_back_to_its_own_outputs(tmp_path, model, distance_weights):
+    out = tmp_path / "back.pt"
+    done = read_back(model, out)
     assert done.returncode == 0, done.stderr
     ckpt = load_checkpoint(out)
     probes = random_probes(48, seed=11)
-    onnx_out = run_session(make_session(BUNDLED.read_bytes()), probes)
+    onnx_out = run_session(make_session(model.read_bytes()), probes)
     torch_out = run_torch(ckpt.fused(), probes)
     for name in ("action", "beep"):
         np.testing.assert_allclose(torch_out[name], onnx_out[name], atol=1e-4, rtol=0)
     assert np.ptp(onnx_out["beep"]) > 0.05  # the probes reach both decisions
-    # its SLI was exported with three input channels: the distance channel adds nothing
-    assert torch.count_nonzero(ckpt.interaction.convs[0].weight[:, 3]) == 0
+    # an SLI exported without the distance channel gets it with zero weights
+    nonzero = int(torch.count_nonzero(ckpt.interaction.convs[0].weight[:, 3]))
+    assert (nonzero > 0) == (distance_weights == "learned")
     assert "checkpoint_from_onnx.py" in ckpt.provenance.command
 
 
