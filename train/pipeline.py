@@ -71,8 +71,8 @@ VALIDATION_SEED_BASE = 2_000_000
 
 PIPELINE_EXPERT_COEF = 2.0
 # The SLI's labels ask for a beep only where it cannot wait 3 control steps: an SLI trained on
-# them beeps less and succeeds more than on the oracle's default (MODEL_CARD.md, "Labels that
-# wait").
+# them beeps less, at the same success, than on the oracle's default (MODEL_CARD.md, "Labels
+# that wait").
 PIPELINE_ORACLE_WAIT_STEPS = 3
 
 
